@@ -1,0 +1,37 @@
+# The two commands of the README: `make demo` (the main job) and `make test`; both set up first.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: setup demo test protos lint bench clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml constraints.txt scripts/setup_system.sh
+	scripts/setup_system.sh
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -c constraints.txt -e '.[dev]'
+	# pyrender's metadata pins PyOpenGL 3.1.0 (broken OSMesa path): install it without deps,
+	# its real dependencies are in pyproject.toml with a PyOpenGL that works.
+	$(BIN)/pip install -q -c constraints.txt --no-deps pyrender==0.1.45
+	touch $(STAMP)
+
+demo: setup
+	$(BIN)/cloudsketch demo --out out/demo
+
+test: setup
+	$(BIN)/pytest -q
+
+protos: setup
+	$(BIN)/python scripts/gen_protos.py
+
+lint: setup
+	$(BIN)/ruff check .
+
+bench: setup
+	$(BIN)/python -m bench.core_bench
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

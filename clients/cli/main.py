@@ -1,0 +1,91 @@
+"""The `cloudsketch` command: run services, build an index, search, run the demo."""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+
+def _serve(args) -> int:
+    from .services import SERVICES, run_service
+
+    if args.service not in SERVICES:
+        sys.exit(f"unknown service {args.service!r}; choose from {', '.join(SERVICES)}")
+    run_service(args.service, args.config, port=args.port)
+    return 0
+
+
+def _index_build(args) -> int:
+    from .index_build import build_index
+
+    build_index(args.models, args.out, descriptor=args.descriptor, backend=args.backend,
+                view_set=args.view_set, workers=args.workers, config_path=args.config,
+                vocab_size=args.vocab_size, progress=not args.quiet)
+    return 0
+
+
+def _search(args) -> int:
+    from .search import run_search
+
+    return run_search(args)
+
+
+def _demo(args) -> int:
+    from .demo import run_demo
+
+    return run_demo(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="cloudsketch", description=__doc__)
+    p.add_argument("--config", type=Path, default=None, help="TOML config file (else CLOUDSKETCH_CONFIG)")
+    p.add_argument("-v", "--verbose", action="store_true")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("serve", help="run one service until SIGTERM/Ctrl-C")
+    s.add_argument("service", help="render, retrieval or align")
+    s.add_argument("--port", type=int, default=None)
+    s.set_defaults(func=_serve)
+
+    idx = sub.add_parser("index", help="build or inspect a sketch index").add_subparsers(dest="index_cmd",
+                                                                                       required=True)
+    b = idx.add_parser("build", help="render every view of every model and index the line drawings")
+    b.add_argument("--models", type=Path, required=True, help="folder of <Category>/<model>.<ext>")
+    b.add_argument("--out", type=Path, required=True, help="index directory to write")
+    b.add_argument("--descriptor", default=None, help="descriptor plugin (default from config)")
+    b.add_argument("--backend", default=None, help="index backend plugin (default from config)")
+    b.add_argument("--view-set", default=None, help="opensse-102 or fibonacci-N (default from config)")
+    b.add_argument("--vocab-size", type=int, default=None)
+    b.add_argument("--workers", type=int, default=None, help="render processes (default: all cores)")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(func=_index_build)
+
+    q = sub.add_parser("search", help="retrieve models for sketch images; one JSON line per sketch")
+    q.add_argument("sketches", nargs="+", type=Path)
+    q.add_argument("--top", type=int, default=10)
+    q.add_argument("--category", default="")
+    q.add_argument("--json", action="store_true", help="JSON lines (the stable format for programs)")
+    where = q.add_mutually_exclusive_group()
+    where.add_argument("--index", type=Path, help="search this index directory in-process")
+    where.add_argument("--server", default=None, help="retrieval service HOST:PORT (default from config)")
+    q.add_argument("--timeout", type=float, default=30.0)
+    q.set_defaults(func=_search)
+
+    d = sub.add_parser("demo", help="build a small database, sketch, retrieve, align: the whole loop")
+    d.add_argument("--out", type=Path, default=Path("out/demo"))
+    d.add_argument("--models", type=Path, default=None, help="use this model folder instead of the built-in one")
+    d.add_argument("--seed", type=int, default=7)
+    d.set_defaults(func=_demo)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# System libraries the wheels need: EGL/OSMesa for headless pyrender, libusb and libgomp for
+# open3d, redis-server for the session store's tests. Installed with apt when run as root.
+set -euo pipefail
+PKGS=(libegl1 libgl1 libegl-mesa0 libosmesa6 libusb-1.0-0 libgomp1 redis-server)
+missing=()
+for p in "${PKGS[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+[ ${#missing[@]} -eq 0 ] && exit 0
+if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+  echo "setup: installing ${missing[*]} with apt-get"
+  apt-get update -qq || true
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}"
+else
+  echo "setup: missing system packages: ${missing[*]}" >&2
+  echo "setup: install them with: sudo apt-get install ${missing[*]}" >&2
+  exit 1
+fi

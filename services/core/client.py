@@ -1,0 +1,34 @@
+"""Client side: channels with the raised message limits, and deadlines on every call."""
+from __future__ import annotations
+
+import grpc
+
+from .server import channel_options
+
+DEFAULT_MAX_MESSAGE = 64 * 1024 * 1024
+
+
+def make_channel(address: str, max_message_bytes: int = DEFAULT_MAX_MESSAGE) -> grpc.Channel:
+    return grpc.insecure_channel(address, options=channel_options(max_message_bytes))
+
+
+def downstream_timeout(context, default: float) -> float:
+    """Seconds left for a downstream call: the caller's remaining deadline, else `default`."""
+    if context is None:
+        return default
+    remaining = context.time_remaining()
+    if remaining is None or remaining > 1e8:  # no deadline set by the caller
+        return default
+    return max(remaining - 0.05, 0.01)  # leave a little to answer in
+
+
+def wait_healthy(address: str, timeout: float = 30.0, service: str = "") -> None:
+    """Block until the server at `address` reports SERVING (raises on timeout)."""
+    from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+    with make_channel(address) as ch:
+        grpc.channel_ready_future(ch).result(timeout=timeout)
+        resp = health_pb2_grpc.HealthStub(ch).Check(health_pb2.HealthCheckRequest(service=service),
+                                                   timeout=timeout)
+        if resp.status != health_pb2.HealthCheckResponse.SERVING:
+            raise RuntimeError(f"{address} is not serving ({resp.status})")

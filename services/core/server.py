@@ -1,0 +1,84 @@
+"""The server runtime every service shares.
+
+serve() is a context manager yielding (server, port): health checking and reflection on, the
+status interceptor installed, message sizes raised to the configured limit. On exit, or on
+SIGTERM/SIGINT under run_until_signal(), health goes NOT_SERVING first so load balancers stop
+sending, then the server stops with a grace period for calls in flight.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import signal
+import threading
+from collections.abc import Callable, Iterable
+from concurrent import futures
+from dataclasses import dataclass
+
+import grpc
+from grpc_health.v1 import health, health_pb2, health_pb2_grpc
+from grpc_reflection.v1alpha import reflection
+
+from .config import ServiceConfig
+from .interceptors import StatusInterceptor
+
+log = logging.getLogger("cloudsketch.server")
+
+
+@dataclass(frozen=True)
+class ServiceBinding:
+    """One gRPC service to host: its full name, the generated add_*_to_server, the servicer."""
+
+    full_name: str
+    add_to_server: Callable
+    servicer: object
+
+
+def channel_options(max_message_bytes: int) -> list[tuple[str, int]]:
+    return [("grpc.max_send_message_length", max_message_bytes),
+            ("grpc.max_receive_message_length", max_message_bytes)]
+
+
+@contextlib.contextmanager
+def serve(bindings: Iterable[ServiceBinding], config: ServiceConfig,
+          extra_interceptors: Iterable[grpc.ServerInterceptor] = ()):
+    bindings = list(bindings)
+    server = grpc.server(
+        futures.ThreadPoolExecutor(max_workers=config.max_workers),
+        interceptors=[*extra_interceptors, StatusInterceptor()],
+        options=channel_options(config.limits.max_message_bytes),
+    )
+    health_servicer = health.HealthServicer()
+    health_pb2_grpc.add_HealthServicer_to_server(health_servicer, server)
+    for b in bindings:
+        b.add_to_server(b.servicer, server)
+    names = [b.full_name for b in bindings]
+    reflection.enable_server_reflection([*names, health.SERVICE_NAME, reflection.SERVICE_NAME], server)
+    port = server.add_insecure_port(config.address)
+    if port == 0:
+        raise RuntimeError(f"cannot listen on {config.address} (in use?)")
+    server.start()
+    for name in ["", *names]:
+        health_servicer.set(name, health_pb2.HealthCheckResponse.SERVING)
+    log.info("%s listening on %s:%d", ", ".join(names), config.host, port)
+    try:
+        yield server, port
+    finally:
+        health_servicer.enter_graceful_shutdown()
+        server.stop(config.grace_seconds).wait()
+        log.info("%s stopped", ", ".join(names))
+
+
+def run_until_signal(bindings: Iterable[ServiceBinding], config: ServiceConfig,
+                     on_ready: Callable[[int], None] | None = None, **kw) -> None:
+    """Serve until SIGTERM or SIGINT, then shut down gracefully."""
+    stop = threading.Event()
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        with serve(bindings, config, **kw) as (_, port):
+            if on_ready:
+                on_ready(port)
+            stop.wait()
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)

@@ -1,0 +1,19 @@
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from services.core.config import ServiceConfig
+
+
+@dataclass(frozen=True)
+class RetrievalConfig(ServiceConfig):
+    port: int = 50052
+    index_dir: Path | None = None  # written by `cloudsketch index build`
+    descriptor: str = "galif-bof"  # entry point in cloudsketch.descriptors (index build default)
+    backend: str = "faiss-flat"  # entry point in cloudsketch.index_backends
+    view_set: str = "opensse-102"
+    line_mode: str = "contours+creases"
+    vocab_size: int = 1000
+    render_address: str = "127.0.0.1:50051"  # AddModels renders new models there
+    thumbnail_size: int = 128

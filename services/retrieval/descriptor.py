@@ -1,0 +1,43 @@
+"""The descriptor plugin interface (entry-point group cloudsketch.descriptors)."""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from pathlib import Path
+
+import numpy as np
+
+
+class Descriptor(ABC):
+    """Turns a line drawing or sketch (2-D uint8, dark strokes on light) into one vector.
+
+    Vectors are float32 and L2-normalised, so an inner product is a cosine similarity.
+    A descriptor that learns (a vocabulary, a network) is fitted on database drawings, saved
+    into the index directory and loaded from it.
+    """
+
+    name: str = "abstract"
+
+    @property
+    @abstractmethod
+    def dim(self) -> int:
+        """Length of the vectors compute() returns."""
+
+    @abstractmethod
+    def fit(self, images) -> None:
+        """Learn from an iterable of database drawings (no-op for a fixed descriptor)."""
+
+    @abstractmethod
+    def compute(self, image: np.ndarray) -> np.ndarray:
+        """(dim,) float32, L2-normalised."""
+
+    @abstractmethod
+    def save(self, directory: Path) -> list[str]:
+        """Write learnt state into `directory`; return the file names written."""
+
+    @abstractmethod
+    def load(self, directory: Path) -> None:
+        """Read what save() wrote."""
+
+    def params(self) -> dict:
+        """Parameters that must match between the index build and the search (manifest)."""
+        return {}
