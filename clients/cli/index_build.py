@@ -109,11 +109,25 @@ def build_index(models: Path, out: Path, descriptor: str | None = None, backend:
     rendered = time.perf_counter() - start
 
     desc = make_descriptor(descriptor, **desc_kw)
-    index = SketchIndex.create(desc, plugins.create("cloudsketch.index_backends", backend or cfg.backend,
-                                                    IndexBackend, desc.dim) if False else None,
-                               view_set, spec.camera_kw)
-    del index
-    raise NotImplementedError(rendered)
+    backend_obj = plugins.create("cloudsketch.index_backends", backend or cfg.backend, IndexBackend, desc.dim)
+    index = SketchIndex.create(desc, backend_obj, view_set, {**spec.camera_kw, "line_mode": spec.line_mode})
+    start = time.perf_counter()
+    if _uses_local_features(desc):
+        desc.fit_from_features([f for feats in per_model for f in feats])
+        encode = desc.encode_many
+    else:
+        desc.fit([d for drawings in per_model for d in drawings])
+        encode = lambda drawings: np.stack([desc.compute(d) for d in drawings])  # noqa: E731
+    for entry, data in zip(entries, per_model, strict=True):
+        index.add_encoded(entry.id, entry.category, str(entry.path), encode(data), spec.directions)
+    trained = time.perf_counter() - start
+    index.save(out)
+    log.info("indexed %d models x %d views: render+features %.1f s, train+encode %.1f s",
+             len(entries), len(spec.directions), rendered, trained)
+    if progress:
+        print(f"indexed {len(entries)} models x {len(spec.directions)} views into {out} "
+              f"(render+features {rendered:.1f} s, train+encode {trained:.1f} s)")
+    return index
 
 
 def render_all(entries, spec: BuildSpec, workers: int, progress: bool) -> list:

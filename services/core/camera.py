@@ -68,17 +68,17 @@ class Camera:
 
     # --- construction -------------------------------------------------------------------
     @classmethod
-    def from_direction(cls, direction, distance: float = DEFAULT_DISTANCE, **kw) -> "Camera":
+    def from_direction(cls, direction, distance: float = DEFAULT_DISTANCE, **kw) -> Camera:
         """A camera on the ray `direction` from the origin, looking at the origin."""
         d = _unit(np.asarray(direction, dtype=np.float64))
         return cls(eye=tuple(float(x) for x in d * distance), target=(0.0, 0.0, 0.0), **kw)
 
     @classmethod
-    def from_matrix(cls, world_to_camera, **kw) -> "Camera":
+    def from_matrix(cls, world_to_camera, **kw) -> Camera:
         m = np.asarray(world_to_camera, dtype=np.float64).reshape(4, 4)
         return cls(matrix=tuple(m.ravel().tolist()), **kw)
 
-    def with_size(self, width: int, height: int) -> "Camera":
+    def with_size(self, width: int, height: int) -> Camera:
         return replace(self, width=int(width), height=int(height))
 
     # --- matrices -----------------------------------------------------------------------

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import types
 import tomllib
+import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path

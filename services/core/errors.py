@@ -8,6 +8,7 @@ from __future__ import annotations
 import grpc
 
 from .limits import InvalidInput, LimitExceeded
+from .model_store import ModelExists
 
 
 class ServiceError(Exception):
@@ -64,6 +65,8 @@ def status_for(exc: BaseException) -> tuple[grpc.StatusCode, str] | None:
     """The status for an exception a client may see; None for an internal error."""
     if isinstance(exc, ServiceError):
         return exc.code, _message(exc)
+    if isinstance(exc, ModelExists):
+        return grpc.StatusCode.ALREADY_EXISTS, _message(exc)
     if isinstance(exc, LimitExceeded):
         return grpc.StatusCode.RESOURCE_EXHAUSTED, _message(exc)
     if isinstance(exc, (InvalidInput, ValueError)):

@@ -15,7 +15,7 @@ class Normalization:
     scale: float  # original length = normalised length * scale
 
     @classmethod
-    def of(cls, points: np.ndarray) -> "Normalization":
+    def of(cls, points: np.ndarray) -> Normalization:
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         if len(pts) == 0:
             raise ValueError("cannot normalise an empty point set")

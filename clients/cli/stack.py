@@ -1,0 +1,33 @@
+"""Several services in one process, each a real gRPC server on its own port (demo, `up`, tests)."""
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass, field
+
+from services.core.server import serve
+
+from .services import build_service
+
+
+@dataclass
+class Stack:
+    addresses: dict[str, str] = field(default_factory=dict)
+
+
+@contextlib.contextmanager
+def run_stack(names, config_path=None, host: str = "127.0.0.1", overrides: dict | None = None):
+    """Start the named services in order; `overrides[name]` are config overrides per service.
+
+    A service's config may refer to those started before it: an override value that is a
+    callable gets the Stack so far (e.g. render_address=lambda s: s.addresses["render"]).
+    """
+    overrides = overrides or {}
+    stack = Stack()
+    with contextlib.ExitStack() as exits:
+        for name in names:
+            kw = {k: (v(stack) if callable(v) else v) for k, v in overrides.get(name, {}).items()}
+            service, config = build_service(name, config_path, **kw)
+            exits.callback(service.close)
+            _, port = exits.enter_context(serve(service.bindings, config))
+            stack.addresses[name] = f"{host}:{port}"
+        yield stack

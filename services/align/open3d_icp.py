@@ -1,0 +1,178 @@
+"""The paper's aligner: Open3D ICP between the cloud's 2000 random control points and the model.
+
+Direction: ICP runs with source = the cloud's control points and target = the dense model
+samples, and the result is inverted, so the returned pose still maps model -> cloud. This way
+fitness means "fraction of control points with the model surface within
+max_correspondence_distance": a partial cloud (a region missing, some noise) can still score
+1.0, because every cloud point has surface near it, while the model side is never penalised for
+parts the scan did not see. It also lets coarse stages use a large correspondence distance
+safely: a cloud point is only ever pulled towards the model surface.
+
+Iterations are real: Open3D's legacy RegistrationResult has no iteration count, so each stage
+calls registration_icp one iteration at a time and applies ICPConvergenceCriteria's test
+itself (Open3D's own rule: absolute change of fitness and of inlier RMSE both below the
+thresholds), which gives exactly the iterates of a single multi-iteration call.
+"""
+from __future__ import annotations
+
+import numpy as np
+import open3d as o3d
+
+from .aligner import Aligner, AlignParams, AlignResult
+from .sampling import choose_control_points
+
+reg = o3d.pipelines.registration
+
+METHODS = ("point-to-point", "point-to-plane")
+DEFAULT_STAGES = (4.0, 2.0, 1.0)  # correspondence distance multipliers, coarse to fine
+_ROTATION_TOL = 1e-5
+
+
+class Open3dIcp(Aligner):
+    """ICP with a shrinking correspondence distance.
+
+    stages: multipliers of params.max_correspondence_distance, strictly decreasing, ending at 1.0;
+    (1.0,) is plain single-stage ICP. The coarse stages widen the basin of convergence (a 30
+    degree initial error is routine) and the final stage is the one reported.
+    normal_neighbours: k for estimating model normals when point-to-plane gets none.
+    """
+
+    name = "open3d-icp"
+
+    def __init__(self, stages: tuple[float, ...] = DEFAULT_STAGES, normal_neighbours: int = 30):
+        self.stages = tuple(float(s) for s in stages)
+        self.normal_neighbours = int(normal_neighbours)
+        self.validate()
+
+    def validate(self) -> None:
+        s = self.stages
+        if not s or s[-1] != 1.0 or any(a <= b for a, b in zip(s, s[1:], strict=False)):
+            raise ValueError(f"open3d-icp stages must be strictly decreasing and end at 1.0, got {s}")
+        if self.normal_neighbours < 3:
+            raise ValueError(f"open3d-icp normal_neighbours must be >= 3, got {self.normal_neighbours}")
+
+    def align(self, model_points: np.ndarray, cloud_points: np.ndarray, init_pose: np.ndarray,
+              params: AlignParams) -> AlignResult:
+        """model_points: (N, 3) surface samples, or (N, 6) with unit normals in columns 3-5."""
+        _check_params(params)
+        model = _points("model_points", model_points, allow_normals=True)
+        cloud = _points("cloud_points", cloud_points)
+        init = _check_pose(init_pose, params.estimate_scale)
+        source = _cloud(choose_control_points(cloud, params.control_points, params.seed))
+        target = self._target(model, params.method)
+        cloud_to_model, result, iterations = self._run_stages(source, target, np.linalg.inv(init), params)
+        pose = np.linalg.inv(cloud_to_model)
+        if params.estimate_scale:  # report in cloud units, against the scaled model
+            result = _evaluate_in_cloud(source, model[:, :3], pose, params.max_correspondence_distance)
+        return AlignResult(pose=pose, fitness=float(result.fitness), inlier_rmse=float(result.inlier_rmse),
+                           iterations=iterations)
+
+    # --- helpers --------------------------------------------------------------------------
+    def _run_stages(self, source, target, cloud_to_model: np.ndarray, params: AlignParams):
+        """Coarse to fine within one iteration budget; returns (transform, final result, iterations)."""
+        # Too small a budget for every stage: run the final one alone.
+        stages = self.stages if params.max_iterations >= len(self.stages) else (1.0,)
+        estimation = _estimation(params)
+        iterations = 0
+        for i, factor in enumerate(stages):
+            # Coarse stages get an equal share at most; the final stage gets whatever is left.
+            last = i == len(stages) - 1
+            budget = params.max_iterations - iterations if last else params.max_iterations // len(stages)
+            dist = params.max_correspondence_distance * factor
+            cloud_to_model, result, n = _icp_stage(source, target, dist, cloud_to_model, estimation,
+                                                   params, budget)
+            iterations += n
+        return cloud_to_model, result, iterations
+
+    def _target(self, model: np.ndarray, method: str) -> o3d.geometry.PointCloud:
+        target = _cloud(model[:, :3])
+        if method != "point-to-plane":
+            return target
+        if model.shape[1] == 6:
+            target.normals = o3d.utility.Vector3dVector(model[:, 3:])
+        else:  # orientation does not matter to point-to-plane, so no orientation pass
+            target.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=self.normal_neighbours))
+        return target
+
+
+def _icp_stage(source, target, dist: float, init: np.ndarray, estimation, params: AlignParams,
+               budget: int):
+    """Iterate one-step registration_icp until Open3D's convergence rule holds or budget runs out."""
+    step = reg.ICPConvergenceCriteria(relative_fitness=params.relative_fitness,
+                                      relative_rmse=params.relative_rmse, max_iteration=1)
+    transform = init
+    prev = reg.evaluate_registration(source, target, dist, transform)
+    for n in range(1, budget + 1):
+        result = reg.registration_icp(source, target, dist, transform, estimation, step)
+        transform = np.asarray(result.transformation)
+        if (abs(result.fitness - prev.fitness) < params.relative_fitness
+                and abs(result.inlier_rmse - prev.inlier_rmse) < params.relative_rmse):
+            return transform, result, n
+        prev = result
+    return transform, prev, budget
+
+
+def _evaluate_in_cloud(source, model_xyz: np.ndarray, pose: np.ndarray, dist: float):
+    """Fitness and RMSE with the model moved onto the cloud, so distances are in cloud units."""
+    moved = model_xyz @ pose[:3, :3].T + pose[:3, 3]
+    return reg.evaluate_registration(source, _cloud(moved), dist, np.eye(4))
+
+
+def _estimation(params: AlignParams):
+    if params.method == "point-to-plane":
+        return reg.TransformationEstimationPointToPlane()
+    return reg.TransformationEstimationPointToPoint(with_scaling=params.estimate_scale)
+
+
+def _cloud(xyz: np.ndarray) -> o3d.geometry.PointCloud:
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(xyz, dtype=np.float64)))
+
+
+# --- validation -----------------------------------------------------------------------------
+def _check_params(p: AlignParams) -> None:
+    if p.method not in METHODS:
+        raise ValueError(f"params.method must be one of {', '.join(METHODS)}, got {p.method!r}")
+    if p.estimate_scale and p.method != "point-to-point":
+        raise ValueError("params.estimate_scale needs method 'point-to-point' (Open3D scales only there)")
+    if p.max_iterations < 1:
+        raise ValueError(f"params.max_iterations must be >= 1, got {p.max_iterations}")
+    if p.control_points < 3:
+        raise ValueError(f"params.control_points must be >= 3, got {p.control_points}")
+    if not (np.isfinite(p.max_correspondence_distance) and p.max_correspondence_distance > 0):
+        raise ValueError(f"params.max_correspondence_distance must be positive, got "
+                         f"{p.max_correspondence_distance}")
+    if not (p.relative_fitness >= 0 and p.relative_rmse >= 0):
+        raise ValueError("params.relative_fitness and params.relative_rmse must be >= 0")
+
+
+def _points(name: str, points, allow_normals: bool = False) -> np.ndarray:
+    pts = np.asarray(points, dtype=np.float64)
+    widths = (3, 6) if allow_normals else (3,)
+    if pts.ndim != 2 or pts.shape[1] not in widths:
+        want = "(N, 3) or (N, 6)" if allow_normals else "(N, 3)"
+        raise ValueError(f"{name} must be {want}, got shape {pts.shape}")
+    if len(pts) < 3:
+        raise ValueError(f"{name} needs at least 3 points, got {len(pts)}")
+    if not np.isfinite(pts).all():
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return pts
+
+
+def _check_pose(pose, estimate_scale: bool) -> np.ndarray:
+    m = np.asarray(pose, dtype=np.float64)
+    if m.shape != (4, 4):
+        raise ValueError(f"init_pose must be 4x4, got shape {m.shape}")
+    if not np.isfinite(m).all():
+        raise ValueError("init_pose contains NaN or infinite values")
+    if not np.allclose(m[3], [0, 0, 0, 1], atol=1e-9):
+        raise ValueError(f"init_pose bottom row must be [0, 0, 0, 1], got {m[3].tolist()}")
+    a = m[:3, :3]
+    det = np.linalg.det(a)
+    if det <= 0:
+        raise ValueError(f"init_pose is not a rotation: determinant {det:.3g} (a reflection or singular)")
+    scale = det ** (1 / 3)
+    if not estimate_scale and abs(scale - 1) > _ROTATION_TOL:
+        raise ValueError(f"init_pose has scale {scale:.6g}; a rigid pose needs 1 (or set estimate_scale)")
+    if np.abs(a.T @ a / scale**2 - np.eye(3)).max() > _ROTATION_TOL:
+        raise ValueError("init_pose is not a rotation (with uniform scale): its 3x3 part is sheared")
+    return m

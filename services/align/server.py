@@ -1,0 +1,90 @@
+"""The align service: ICP of a model onto a point cloud over gRPC."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from cloudsketch.v1 import align_pb2, align_pb2_grpc
+from services.core import convert, formats, plugins
+from services.core.config import load
+from services.core.errors import InvalidArgument
+from services.core.geometry import Normalization
+from services.core.model_ref import resolve_model
+from services.core.model_store import ModelStore
+from services.core.server import ServiceBinding
+
+from .aligner import Aligner, AlignParams
+from .config import AlignConfig
+from .initial_pose import initial_pose_from_views
+from .sampling import sample_surface
+
+METHODS = ("point-to-point", "point-to-plane")
+
+
+def params_from_proto(msg: align_pb2.AlignParameters) -> AlignParams:
+    defaults = AlignParams()
+    method = msg.method or defaults.method
+    if method not in METHODS:
+        raise InvalidArgument(f"params.method must be one of {', '.join(METHODS)}, got {method!r}")
+    if msg.max_correspondence_distance < 0 or not np.isfinite(msg.max_correspondence_distance):
+        raise InvalidArgument("params.max_correspondence_distance must be a positive number")
+    if msg.max_iterations > 10000:
+        raise InvalidArgument(f"params.max_iterations must be <= 10000, got {msg.max_iterations}")
+    return AlignParams(
+        control_points=msg.control_points or defaults.control_points,
+        max_iterations=msg.max_iterations or defaults.max_iterations,
+        max_correspondence_distance=msg.max_correspondence_distance or defaults.max_correspondence_distance,
+        method=method, estimate_scale=msg.estimate_scale, seed=msg.seed)
+
+
+class AlignServicer(align_pb2_grpc.AlignServicer):
+    def __init__(self, config: AlignConfig, aligner: Aligner, store: ModelStore | None):
+        self.config, self.aligner, self.store = config, aligner, store
+
+    def _initial_pose(self, request) -> np.ndarray:
+        if request.WhichOneof("initialisation") == "from_view":
+            fv = request.from_view
+            direction = convert.vec3_from_proto(fv.matched_view_direction)
+            if np.linalg.norm(direction) < 1e-9:
+                raise InvalidArgument("from_view.matched_view_direction is a zero vector")
+            camera = convert.camera_from_proto(fv.sketch_camera, self.config.limits,
+                                               "from_view.sketch_camera")
+            return initial_pose_from_views(direction, camera)
+        return convert.matrix_from_proto(request.initial_pose if request.HasField("initial_pose") else None,
+                                         "initial_pose")
+
+    def Align(self, request, context):
+        start = time.perf_counter()
+        params = params_from_proto(request.params)
+        if not request.cloud.data:
+            raise InvalidArgument("cloud.data is empty")
+        cloud = formats.load_point_cloud(request.cloud.data, fmt=request.cloud.format or None, name="cloud",
+                                         limits=self.config.limits)
+        if request.normalize_cloud:
+            cloud = Normalization.of(cloud).apply(cloud)
+        mesh, _, _ = resolve_model(request.model, self.store, self.config.limits)
+        init = self._initial_pose(request)
+        points, normals = sample_surface(mesh, self.config.model_samples, seed=params.seed)
+        # Normals ride along so point-to-plane need not estimate them.
+        result = self.aligner.align(np.hstack([points, normals]), cloud, init, params)
+        return align_pb2.AlignResponse(pose=convert.matrix_to_proto(result.pose), fitness=result.fitness,
+                                       inlier_rmse=result.inlier_rmse, iterations=result.iterations,
+                                       seconds=time.perf_counter() - start)
+
+
+class AlignService:
+    def __init__(self, config: AlignConfig):
+        self.config = config
+        aligner = plugins.create("cloudsketch.aligners", config.aligner, Aligner)
+        store = ModelStore(config.model_dir, limits=config.limits) if config.model_dir else None
+        self.bindings = [ServiceBinding(align_pb2.DESCRIPTOR.services_by_name["Align"].full_name,
+                                        align_pb2_grpc.add_AlignServicer_to_server,
+                                        AlignServicer(config, aligner, store))]
+
+    def close(self) -> None:
+        pass
+
+
+def load_config(toml_path=None, **overrides) -> AlignConfig:
+    return load(AlignConfig, "align", toml_path, **overrides)

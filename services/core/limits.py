@@ -1,0 +1,51 @@
+"""Size limits with safe defaults, and the two errors every input path raises.
+
+The gRPC layer maps LimitExceeded -> RESOURCE_EXHAUSTED and InvalidInput (any ValueError)
+-> INVALID_ARGUMENT, so both carry messages fit to show a client: the field and the limit.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+MiB = 1024 * 1024
+
+
+class LimitExceeded(Exception):
+    """A request is over a configured size limit."""
+
+    def __init__(self, name: str, value, limit, detail: str = ""):
+        self.name, self.value, self.limit = name, value, limit
+        extra = f" ({detail})" if detail else ""
+        super().__init__(f"{name}: {value} exceeds the limit of {limit}{extra}")
+
+
+class InvalidInput(ValueError):
+    """Malformed data; the message names the source (file or field) and the problem."""
+
+    def __init__(self, source: str, problem: str):
+        self.source, self.problem = source, problem
+        super().__init__(f"{source}: {problem}")
+
+
+def check(name: str, value, limit, detail: str = "") -> None:
+    """Raise LimitExceeded when value > limit; detail names the setting, e.g. "max_points"."""
+    if value > limit:
+        raise LimitExceeded(name, value, limit, detail)
+
+
+@dataclass(frozen=True)
+class Limits:
+    # gRPC's default is 4 MiB; real clouds and photographed sketches are larger.
+    max_message_bytes: int = 64 * MiB
+    max_points: int = 2_000_000
+    max_image_pixels: int = 4096 * 4096
+    max_mesh_faces: int = 2_000_000
+    max_k: int = 100
+    max_views_per_request: int = 512
+    # Read from CLOUDSKETCH_LIMITS_* / [limits] by services.core.config.
+
+    def __post_init__(self):
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+                raise ValueError(f"limits.{f.name} must be a positive integer, got {value!r}")

@@ -1,0 +1,338 @@
+"""The default renderer plugin: pyrender offscreen (EGL or OSMesa), one GL pass per view.
+
+How a view is made: the mesh is uploaded once with each face's *object-space* unit normal
+encoded as its colour (n * 0.5 + 0.5), and drawn flat-shaded with culling off. From that one
+pass come the depth buffer, exact face normals (decoded, then rotated into camera space here,
+so the uploaded colours never depend on the view) and coverage (alpha, from the 4x MSAA that
+pyrender always uses). The shaded colour is Lambert lighting of those normals with lights fixed
+to the camera, computed in numpy: pyrender's PBR shader costs ~5x more per view on a software
+GL, and we control the brightness range exactly (the model stays well below the contour
+threshold of 250 while the background is 255). shading="smooth" adds a second flat pass whose
+colours are interpolated vertex normals, for a smooth-looking colour image (overlays).
+
+The MSAA resolve blends a face's colour with the background; the background is the byte 128,
+which decodes to the zero vector, so a blend only scales the normal and its direction is kept.
+
+pyrender and OpenGL are imported inside the constructor: PYOPENGL_PLATFORM is read once, when
+OpenGL is first imported, so importing this module (e.g. through its entry point) fixes nothing.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from services.core.camera import ORTHOGRAPHIC, Camera
+
+from .renderer import Renderer, RenderResult
+
+PLATFORMS = ("egl", "osmesa")
+SHADINGS = ("flat", "smooth")
+
+_BG_BYTE = 128  # the normal passes' background byte; decodes to (almost exactly) the zero vector
+# Lights in camera space (unit vectors towards the light) with their weights, plus ambient.
+_LIGHTS = np.array([[-0.35, 0.45, 1.0], [0.6, -0.25, 0.5]], dtype=np.float32)
+_LIGHTS /= np.linalg.norm(_LIGHTS, axis=1, keepdims=True)
+_LIGHT_WEIGHTS = np.array([0.62, 0.18], dtype=np.float32)
+_AMBIENT = 0.28
+_ALBEDO = 215.0  # light gray; the brightest lit pixel stays <= 215 < 250
+_BACKGROUND = 255.0
+_TRIANGLES = 4  # GLTF primitive mode
+_SMOOTH_ANGLE_DEG = 40.0  # edges sharper than this stay sharp under smooth shading
+
+
+def gl_platform_in_use() -> str | None:
+    """The platform OpenGL was imported with in this process ('egl', 'osmesa', 'glx', ...), or None."""
+    mod = sys.modules.get("OpenGL.platform")
+    plat = getattr(mod, "PLATFORM", None) if mod is not None else None
+    if plat is None:
+        return None
+    return type(plat).__module__.rsplit(".", 1)[-1]
+
+
+def default_platform() -> str:
+    """The platform this process can still use: the one OpenGL already has, else
+    $PYOPENGL_PLATFORM when it names egl or osmesa, else egl."""
+    in_use = gl_platform_in_use()
+    if in_use is not None:
+        return in_use
+    env = os.environ.get("PYOPENGL_PLATFORM", "")
+    return env if env in PLATFORMS else "egl"
+
+
+def _select_platform(platform: str) -> None:
+    if platform not in PLATFORMS:
+        raise ValueError(f"renderer platform must be one of {', '.join(PLATFORMS)}, got {platform!r}")
+    in_use = gl_platform_in_use()
+    if in_use is None:
+        os.environ["PYOPENGL_PLATFORM"] = platform
+    elif in_use != platform:
+        raise RuntimeError(
+            f"OpenGL was already imported in this process with platform {in_use!r}; cannot render "
+            f"with {platform!r}. The GL platform is per process: set PYOPENGL_PLATFORM={platform} "
+            "before anything imports OpenGL/pyrender, or use a separate process.")
+
+
+@dataclass
+class _Entry:
+    """One cached mesh: the trimesh (held so its id cannot be reused) and its scene nodes."""
+
+    mesh: object
+    flat: object  # pyrender Node
+    smooth: object | None
+
+    def nodes(self):
+        return [n for n in (self.flat, self.smooth) if n is not None]
+
+
+def _encode(normals: np.ndarray) -> np.ndarray:
+    """Unit normals -> RGBA float colours the flat shader writes out unchanged."""
+    rgba = np.ones((len(normals), 4), dtype=np.float32)
+    rgba[:, :3] = np.asarray(normals, dtype=np.float32) * 0.5 + 0.5
+    return rgba
+
+
+def _decode(px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Resolved RGBA pixels (K, 4) uint8 -> coverage-scaled normals (K, 3) and coverage (K,)."""
+    px = px.astype(np.float32)
+    alpha = px[:, 3:] / 255.0
+    # resolved = a * (127.5 + 127.5 n) + (1 - a) * BG  =>  a * n
+    return (px[:, :3] - (1.0 - alpha) * _BG_BYTE - alpha * 127.5) / 127.5, alpha[:, 0]
+
+
+def _normalise(v: np.ndarray) -> np.ndarray:
+    norm = np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
+    return np.divide(v, norm, out=np.zeros_like(v), where=norm > 1e-6)
+
+
+def _depth_from_pyrender(depth: np.ndarray, camera: Camera) -> np.ndarray:
+    """pyrender linearises depth as if every camera were perspective; undo that for orthographic."""
+    if camera.projection != ORTHOGRAPHIC:
+        return depth
+    n, f = camera.znear, camera.zfar
+    fg = depth > 0
+    out = np.zeros_like(depth)
+    # perspective formula d = 2nf / (f + n - z (f - n)) inverted for z, then z mapped linearly.
+    out[fg] = (n + f - n * f / depth[fg].astype(np.float64)).astype(np.float32)
+    return out
+
+
+def _view_vectors(camera: Camera) -> np.ndarray:
+    """Per-pixel camera-space direction towards the eye (H*W, 3); one vector for orthographic."""
+    if camera.projection == ORTHOGRAPHIC:
+        return np.array([0.0, 0.0, 1.0], dtype=np.float32)
+    f = 1.0 / np.tan(np.radians(camera.yfov_deg) / 2)
+    x_ndc = (np.arange(camera.width, dtype=np.float32) + 0.5) / camera.width * 2 - 1
+    y_ndc = 1 - (np.arange(camera.height, dtype=np.float32) + 0.5) / camera.height * 2
+    view = np.empty((camera.height, camera.width, 3), dtype=np.float32)
+    view[..., 0] = -x_ndc[None, :] * camera.aspect / f
+    view[..., 1] = -y_ndc[:, None] / f
+    view[..., 2] = 1.0
+    return view.reshape(-1, 3)
+
+
+def _to_camera(raw: np.ndarray, normal_matrix: np.ndarray, view_vec: np.ndarray) -> np.ndarray:
+    """Object-space (coverage-scaled) normals (K, 3) -> unit camera-space normals facing the eye."""
+    n = _normalise(raw @ normal_matrix.T)
+    # A face seen from behind (inconsistent winding, open sheets) still faces the viewer.
+    facing = n @ view_vec if view_vec.ndim == 1 else np.einsum("ij,ij->i", n, view_vec)
+    n[facing < 0] *= -1.0
+    return n
+
+
+def _normal_matrix(camera: Camera, pose: np.ndarray) -> np.ndarray:
+    """Object-to-camera matrix for normals; the inverse transpose is right under non-uniform scale."""
+    linear = camera.view_matrix()[:3, :3] @ pose[:3, :3]
+    return np.linalg.inv(linear).T.astype(np.float32)
+
+
+def shade(normals: np.ndarray, coverage: np.ndarray) -> np.ndarray:
+    """Lambert lighting of camera-space normals (K, 3), composited on white by coverage -> (K,) gray."""
+    lam = _AMBIENT + np.clip(normals @ _LIGHTS.T, 0.0, None) @ _LIGHT_WEIGHTS
+    gray = np.minimum(_ALBEDO * lam, _ALBEDO)
+    return gray * coverage + _BACKGROUND * (1.0 - coverage)
+
+
+class PyrenderRenderer(Renderer):
+    """pyrender offscreen renderer. Use it from the thread that made it (see worker.RenderWorker)."""
+
+    name = "pyrender"
+
+    def __init__(self, platform: str = "egl", shading: str = "flat", cache_size: int = 8):
+        if shading not in SHADINGS:
+            raise ValueError(f"renderer shading must be one of {', '.join(SHADINGS)}, got {shading!r}")
+        if cache_size < 1:
+            raise ValueError(f"renderer cache_size must be >= 1, got {cache_size}")
+        _select_platform(platform)
+        import pyrender  # noqa: PLC0415 - must follow _select_platform
+
+        self.platform = platform
+        self.shading = shading
+        self._pr = pyrender
+        flags = pyrender.RenderFlags
+        self._flags = flags.FLAT | flags.SKIP_CULL_FACES | flags.RGBA
+        self._cache_size = cache_size
+        self._cache: OrderedDict[tuple, _Entry] = OrderedDict()
+        self._visible: _Entry | None = None
+        self._scene = pyrender.Scene(bg_color=[_BG_BYTE / 255.0] * 3 + [0.0], ambient_light=[0.0] * 3)
+        self._cam_node = None
+        self._cam_key = None
+        self._view_key = None
+        self._view_vec = None
+        try:
+            self._offscreen = pyrender.OffscreenRenderer(256, 256)
+        except Exception as exc:
+            hint = " (no EGL device/driver? try platform='osmesa')" if platform == "egl" else ""
+            raise RuntimeError(f"pyrender could not create a {platform} GL context{hint}: {exc}") from exc
+        _use_framebuffers(self._offscreen)
+
+    # --- mesh cache ---------------------------------------------------------------------
+    def _entry(self, mesh) -> _Entry:
+        vertices = np.asarray(mesh.vertices)
+        faces = np.asarray(mesh.faces)
+        if len(vertices) == 0 or len(faces) == 0:
+            raise ValueError("cannot render an empty mesh (no vertices or faces)")
+        key = (id(mesh), len(vertices), len(faces))
+        entry = self._cache.get(key)
+        if entry is not None and entry.mesh is mesh:
+            self._cache.move_to_end(key)
+            return entry
+        entry = self._build(mesh, vertices, faces)
+        self._cache[key] = entry
+        while len(self._cache) > self._cache_size:
+            _, old = self._cache.popitem(last=False)
+            for node in old.nodes():
+                self._scene.remove_node(node)  # pyrender frees its GL buffers on the next render
+            if self._visible is old:
+                self._visible = None
+        return entry
+
+    def _build(self, mesh, vertices: np.ndarray, faces: np.ndarray) -> _Entry:
+        pr = self._pr
+        v = vertices.astype(np.float32)
+        tri = v[faces].reshape(-1, 3)  # unshared corners: one colour per face
+        face_colors = np.repeat(_encode(mesh.face_normals), 3, axis=0)
+        flat = pr.Primitive(positions=tri, color_0=face_colors, mode=_TRIANGLES)
+        nodes = [self._mesh_node(flat, v)]
+        if self.shading == "smooth":
+            # Vertices split along sharp edges, so a box stays a box and a sphere looks round.
+            split = trimesh.graph.smooth_shade(mesh, angle=np.radians(_SMOOTH_ANGLE_DEG), facet_minarea=None)
+            smooth = pr.Primitive(positions=np.asarray(split.vertices, dtype=np.float32),
+                                  indices=np.asarray(split.faces, dtype=np.uint32),
+                                  color_0=_encode(split.vertex_normals), mode=_TRIANGLES)
+            nodes.append(self._mesh_node(smooth, v))
+        return _Entry(mesh=mesh, flat=nodes[0], smooth=nodes[1] if len(nodes) > 1 else None)
+
+    def _mesh_node(self, primitive, vertices: np.ndarray):
+        pm = self._pr.Mesh([primitive], is_visible=False)
+        # pyrender's lazy Mesh.bounds uses np.infty (gone in numpy 2); fill its cache up front.
+        pm._bounds = np.stack([vertices.min(axis=0), vertices.max(axis=0)]).astype(np.float64)
+        return self._scene.add(pm)
+
+    # --- camera -------------------------------------------------------------------------
+    def _set_camera(self, camera: Camera) -> None:
+        pr = self._pr
+        if camera.projection == ORTHOGRAPHIC:
+            key = ("o", camera.ortho_scale * camera.aspect, camera.ortho_scale, camera.znear, camera.zfar)
+            make = lambda: pr.OrthographicCamera(xmag=key[1], ymag=key[2], znear=key[3], zfar=key[4])  # noqa: E731
+        else:
+            key = ("p", np.radians(camera.yfov_deg), camera.aspect, camera.znear, camera.zfar)
+            make = lambda: pr.PerspectiveCamera(yfov=key[1], aspectRatio=key[2], znear=key[3], zfar=key[4])  # noqa: E731
+        if key != self._cam_key:
+            if self._cam_node is not None:
+                self._scene.remove_node(self._cam_node)
+            self._cam_node = self._scene.add(make())
+            self._cam_key = key
+        self._scene.set_pose(self._cam_node, camera.pose())
+        if self._offscreen.viewport_width != camera.width or self._offscreen.viewport_height != camera.height:
+            self._offscreen.viewport_width, self._offscreen.viewport_height = camera.width, camera.height
+        view_key = (key, camera.width, camera.height)
+        if view_key != self._view_key:
+            self._view_vec, self._view_key = _view_vectors(camera), view_key
+
+    # --- rendering ----------------------------------------------------------------------
+    def _show(self, entry: _Entry, pose: np.ndarray) -> None:
+        if self._visible is not None and self._visible is not entry:
+            for node in self._visible.nodes():
+                node.mesh.is_visible = False
+        self._visible = entry
+        for node in entry.nodes():
+            self._scene.set_pose(node, pose)
+
+    def _pass(self, node):
+        node.mesh.is_visible = True
+        try:
+            return self._offscreen.render(self._scene, flags=self._flags)
+        finally:
+            node.mesh.is_visible = False
+
+    def render(self, mesh, camera: Camera, pose: np.ndarray | None = None) -> RenderResult:
+        if self._offscreen is None:
+            raise RuntimeError("renderer is closed")
+        pose = np.eye(4) if pose is None else np.asarray(pose, dtype=np.float64).reshape(4, 4)
+        entry = self._entry(mesh)
+        self._set_camera(camera)
+        self._show(entry, pose)
+        rgba, depth = self._pass(entry.flat)
+        depth = _depth_from_pyrender(depth, camera)
+        # Work on covered pixels only: the model fills a fraction of the frame.
+        idx = np.flatnonzero(rgba[..., 3])
+        view_vec = self._view_vec if self._view_vec.ndim == 1 else self._view_vec[idx]
+        nmat = _normal_matrix(camera, pose)
+        raw, coverage = _decode(rgba.reshape(-1, 4)[idx])
+        normals_k = _to_camera(raw, nmat, view_vec)
+        shading_k = normals_k
+        if entry.smooth is not None:
+            smooth_rgba = self._pass(entry.smooth)[0].reshape(-1, 4)[idx]
+            shading_k = _to_camera(_decode(smooth_rgba)[0], nmat, view_vec)
+        h, w = depth.shape
+        normals = np.zeros((h * w, 3), dtype=np.float32)
+        normals[idx] = normals_k
+        normals[depth.reshape(-1) <= 0] = 0.0
+        gray = np.full(h * w, _BACKGROUND, dtype=np.float32)
+        gray[idx] = shade(shading_k, coverage)
+        color = np.repeat(np.rint(gray).astype(np.uint8).reshape(h, w, 1), 3, axis=2)
+        return RenderResult(color=color, depth=depth, normals=normals.reshape(h, w, 3))
+
+    def close(self) -> None:
+        if self._offscreen is not None:
+            _delete_offscreen(self._offscreen)
+            self._offscreen = None
+            self._cache.clear()
+            self._visible = None
+
+
+def _use_framebuffers(offscreen) -> None:
+    """Makes OSMesa render through pyrender's own framebuffer, as EGL does.
+
+    pyrender 0.1.45 claims OSMesa has no framebuffer objects (it has, in the 3.3 core profile it
+    asks for), and so would re-create the whole context on every resize (dropping the uploaded
+    meshes) and read back RGB without alpha or MSAA. With this, both platforms give the same image.
+    """
+    platform = offscreen._platform
+    if not platform.supports_framebuffers():
+        platform.supports_framebuffers = lambda: True
+
+
+def _delete_offscreen(offscreen) -> None:
+    """Frees one renderer's GL objects and context and nothing else.
+
+    pyrender's EGL delete_context calls eglTerminate on the display, which is shared by every
+    context on that device in the process: closing one renderer would break all the others.
+    """
+    platform = offscreen._platform
+    if type(platform).__name__ != "EGLPlatform":
+        offscreen.delete()
+        return
+    from OpenGL.EGL import EGL_NO_CONTEXT, EGL_NO_SURFACE, eglDestroyContext, eglMakeCurrent
+
+    platform.make_current()
+    offscreen._renderer.delete()
+    eglMakeCurrent(platform._egl_display, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT)
+    eglDestroyContext(platform._egl_display, platform._egl_context)
+    platform._egl_context = platform._egl_display = None
+    offscreen._renderer = offscreen._platform = None  # its __del__ then finds nothing to free

@@ -1,0 +1,78 @@
+"""The align service over gRPC: health, reflection, status codes, and ICP recovery."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from grpc import StatusCode
+from scipy.spatial.transform import Rotation
+
+from cloudsketch.v1 import align_pb2, align_pb2_grpc, common_pb2
+from services.align.sampling import sample_surface
+from services.align.server import AlignService, load_config
+from services.core import convert, formats
+from services.core.limits import Limits
+from services.core.model_store import ModelStore
+
+from .conftest import assert_health_and_reflection, assert_status, running
+
+
+@pytest.fixture(scope="module")
+def align_address(psb_dir):
+    service = AlignService(load_config(port=0, model_dir=psb_dir, limits=Limits(max_points=50_000)))
+    with running(service) as address:
+        yield address
+
+
+def _stub(channel_to, address):
+    return align_pb2_grpc.AlignStub(channel_to(address))
+
+
+def _cloud_request(points, model_id="Chair/101", **kw):
+    return align_pb2.AlignRequest(
+        cloud=common_pb2.PointCloud(data=formats.export_point_cloud(points, "f32"), format="f32"),
+        model=common_pb2.ModelRef(model_id=model_id), **kw)
+
+
+def test_health_and_reflection(align_address, channel_to):
+    assert_health_and_reflection(channel_to(align_address), "cloudsketch.v1.Align")
+
+
+def test_recovers_a_rigid_motion(align_address, channel_to, psb_dir):
+    mesh, _ = ModelStore(psb_dir).load("Chair/101")
+    rng = np.random.default_rng(3)
+    pts, _ = sample_surface(mesh, 3000, seed=3)
+    pts = pts + rng.normal(0, 0.01, pts.shape)
+    truth = np.eye(4)
+    truth[:3, :3] = Rotation.from_rotvec(np.radians(20) * np.array([0.3, 1, 0.2]) / np.linalg.norm([0.3, 1, 0.2])
+                                         ).as_matrix()
+    truth[:3, 3] = [0.05, -0.03, 0.04]
+    cloud = pts @ truth[:3, :3].T + truth[:3, 3]
+    resp = _stub(channel_to, align_address).Align(_cloud_request(cloud), timeout=60)
+    pose = convert.matrix_from_proto(resp.pose)
+    err_deg = np.degrees(Rotation.from_matrix(pose[:3, :3] @ truth[:3, :3].T).magnitude())
+    assert err_deg < 2.0
+    assert np.linalg.norm(pose[:3, 3] - truth[:3, 3]) < 0.02  # 1% of the unit sphere's diameter
+    assert resp.fitness > 0.9 and resp.inlier_rmse < 0.03 and resp.iterations >= 1
+
+
+def test_status_codes(align_address, channel_to):
+    stub = _stub(channel_to, align_address)
+    good = np.random.default_rng(0).normal(size=(100, 3))
+    with pytest.raises(Exception) as e:
+        stub.Align(align_pb2.AlignRequest(cloud=common_pb2.PointCloud(data=b"\x00" * 13, format="f32"),
+                                          model=common_pb2.ModelRef(model_id="Chair/101")), timeout=10)
+    assert_status(e, StatusCode.INVALID_ARGUMENT, "cloud")
+    with pytest.raises(Exception) as e:
+        stub.Align(_cloud_request(good, model_id="Chair/nope"), timeout=10)
+    assert_status(e, StatusCode.NOT_FOUND, "Chair/nope")
+    with pytest.raises(Exception) as e:
+        stub.Align(_cloud_request(np.zeros((50_001, 3)) + np.arange(3)), timeout=10)
+    assert_status(e, StatusCode.RESOURCE_EXHAUSTED, "50000")
+    with pytest.raises(Exception) as e:
+        stub.Align(_cloud_request(good, params=align_pb2.AlignParameters(method="magic")), timeout=10)
+    assert_status(e, StatusCode.INVALID_ARGUMENT, "params.method")
+    bad_pose = align_pb2.AlignRequest(initial_pose=common_pb2.Matrix4(values=[1.0] * 15))
+    bad_pose.MergeFrom(_cloud_request(good))
+    with pytest.raises(Exception) as e:
+        stub.Align(bad_pose, timeout=10)
+    assert_status(e, StatusCode.INVALID_ARGUMENT, "initial_pose", "16 values")

@@ -1,0 +1,194 @@
+"""Retrieval over gRPC on an index of 20 real meshes (4 classes) built by `cloudsketch index build`."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import grpc
+import numpy as np
+import pytest
+import trimesh
+
+from cloudsketch.v1 import common_pb2, retrieval_pb2, retrieval_pb2_grpc
+from clients.cli.index_build import build_index
+from services.core import formats
+from services.core.camera import Camera
+from services.core.geometry import normalize_mesh
+from services.core.limits import Limits
+from services.core.views import opensse_102
+from services.render.line_drawing import draw
+from services.render.pyrender_renderer import PyrenderRenderer
+from services.render.server import RenderService
+from services.render.server import load_config as render_config
+from services.retrieval.index import IndexIntegrityError
+from services.retrieval.server import RetrievalService, load_config
+
+from .conftest import assert_health_and_reflection, assert_status, running
+
+CLASSES = ("Airplane", "Chair", "Cup", "FourLeg")
+
+
+@pytest.fixture(scope="module")
+def models_dir(psb_dir, tmp_path_factory):
+    root = tmp_path_factory.mktemp("models")
+    for cls in CLASSES:
+        (root / cls).mkdir()
+        for path in sorted((psb_dir / cls).glob("*.off"), key=lambda p: int(p.stem))[:5]:
+            shutil.copy(path, root / cls / path.name)
+    return root
+
+
+@pytest.fixture(scope="module")
+def index_dir(models_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("index") / "idx"
+    build_index(models_dir, out, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def retrieval_address(index_dir, models_dir):
+    config = load_config(port=0, index_dir=index_dir, model_dir=models_dir, limits=Limits(max_k=20))
+    with running(RetrievalService(config)) as address:
+        yield address
+
+
+@pytest.fixture
+def stub(retrieval_address, channel_to):
+    return retrieval_pb2_grpc.RetrievalStub(channel_to(retrieval_address))
+
+
+def _png(image) -> common_pb2.Image:
+    return common_pb2.Image(data=formats.encode_png(image), format="png")
+
+
+def _random_off_grid_direction(rng) -> np.ndarray:
+    grid = opensse_102()
+    while True:
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        if np.degrees(np.arccos(np.clip(grid @ d, -1, 1))).min() > 3.0:  # not one of the 102
+            return d
+
+
+def test_health_reflection_and_info(retrieval_address, channel_to, stub):
+    assert_health_and_reflection(channel_to(retrieval_address), "cloudsketch.v1.Retrieval")
+    info = stub.GetIndexInfo(retrieval_pb2.GetIndexInfoRequest(), timeout=5)
+    assert (info.models, info.views, info.descriptor) == (20, 20 * 102, "galif-bof")
+    assert sorted(info.categories) == list(CLASSES)
+
+
+def test_unseen_views_rank_the_model_in_the_top_5(stub, models_dir):
+    rng = np.random.default_rng(2026)
+    models = sorted(p for p in models_dir.glob("*/*.off"))
+    renderer = PyrenderRenderer()
+    try:
+        hits_at_5, hits_at_1 = 0, 0
+        for _ in range(40):
+            path = models[rng.integers(len(models))]
+            mesh, _ = normalize_mesh(formats.load_mesh(path))
+            sketch = draw(renderer, mesh, Camera.from_direction(_random_off_grid_direction(rng)))
+            resp = stub.Search(retrieval_pb2.SearchRequest(sketch=_png(sketch), k=5), timeout=30)
+            ids = [h.model_id for h in resp.hits]
+            assert len(ids) == 5 and len(set(ids)) == 5
+            target = f"{path.parent.name}/{path.stem}"
+            hits_at_5 += target in ids
+            hits_at_1 += ids[0] == target
+    finally:
+        renderer.close()
+    assert hits_at_5 >= 36, f"top-5 {hits_at_5}/40, top-1 {hits_at_1}/40"
+
+
+def test_category_filter_and_hit_fields(stub, models_dir):
+    renderer = PyrenderRenderer()
+    mesh, _ = normalize_mesh(formats.load_mesh(sorted(models_dir.glob("Cup/*.off"))[0]))
+    sketch = draw(renderer, mesh, Camera.from_direction([0.1, 0.5, 0.9]))
+    renderer.close()
+    resp = stub.Search(retrieval_pb2.SearchRequest(sketch=_png(sketch), k=3, category="Chair"), timeout=30)
+    assert [h.category for h in resp.hits] == ["Chair"] * 3
+    scores = [h.score for h in resp.hits]
+    assert scores == sorted(scores, reverse=True)
+    h = resp.hits[0]
+    d = np.array([h.view_direction.x, h.view_direction.y, h.view_direction.z])
+    assert abs(np.linalg.norm(d) - 1) < 1e-5 and h.view_camera.width == 256
+
+
+def test_status_codes(stub):
+    ok = np.full((64, 64), 255, np.uint8)
+    ok[10:50, 30:33] = 0
+    cases = [
+        (retrieval_pb2.SearchRequest(sketch=_png(ok), k=21), grpc.StatusCode.RESOURCE_EXHAUSTED, "k: 21"),
+        (retrieval_pb2.SearchRequest(), grpc.StatusCode.INVALID_ARGUMENT, "sketch.data is empty"),
+        (retrieval_pb2.SearchRequest(sketch=_png(np.full((64, 64), 255, np.uint8))),
+         grpc.StatusCode.INVALID_ARGUMENT, "no strokes"),
+        (retrieval_pb2.SearchRequest(sketch=common_pb2.Image(data=b"GIF89a....")),
+         grpc.StatusCode.INVALID_ARGUMENT, "sketch"),
+        (retrieval_pb2.SearchRequest(sketch=_png(ok), category="Spaceship"),
+         grpc.StatusCode.INVALID_ARGUMENT, "Spaceship"),
+    ]
+    for request, code, fragment in cases:
+        with pytest.raises(grpc.RpcError) as e:
+            stub.Search(request, timeout=10)
+        assert_status(e, code, fragment)
+
+
+def test_tampered_or_stale_index_is_refused(index_dir, tmp_path):
+    tampered = tmp_path / "tampered"
+    shutil.copytree(index_dir, tampered)
+    vectors = next(p for p in tampered.iterdir() if p.name.startswith("vectors."))
+    data = bytearray(vectors.read_bytes())
+    data[-5] ^= 0xFF
+    vectors.write_bytes(bytes(data))
+    with pytest.raises(IndexIntegrityError, match="checksum"):
+        RetrievalService(load_config(port=0, index_dir=tampered))
+    stale = tmp_path / "stale"
+    shutil.copytree(index_dir, stale)
+    manifest = json.loads((stale / "manifest.json").read_text())
+    manifest["format_version"] = 99
+    (stale / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(IndexIntegrityError, match="format"):
+        RetrievalService(load_config(port=0, index_dir=stale))
+
+
+def test_add_models_to_a_live_index(index_dir, psb_dir, tmp_path, channel_to):
+    live = tmp_path / "live"
+    shutil.copytree(index_dir, live)
+    store = tmp_path / "store"
+    with running(RenderService(render_config(port=0))) as render_address:
+        config = load_config(port=0, index_dir=live, model_dir=store, render_address=render_address)
+        with running(RetrievalService(config)) as address:
+            stub = retrieval_pb2_grpc.RetrievalStub(channel_to(address))
+            teddy = sorted((psb_dir / "Teddy").glob("*.off"))[0]
+            new = retrieval_pb2.NewModel(category="Teddy", name="bear",
+                                         mesh=common_pb2.Mesh(data=teddy.read_bytes(), format="off"))
+            resp = stub.AddModels(retrieval_pb2.AddModelsRequest(models=[new]), timeout=120)
+            assert list(resp.model_ids) == ["Teddy/bear"] and resp.total_models == 21
+            with pytest.raises(grpc.RpcError) as e:  # the same id twice: refused, nothing changed
+                stub.AddModels(retrieval_pb2.AddModelsRequest(models=[new]), timeout=30)
+            assert_status(e, grpc.StatusCode.INVALID_ARGUMENT, "Teddy/bear")
+            renderer = PyrenderRenderer()
+            mesh, _ = normalize_mesh(formats.load_mesh(teddy))
+            sketch = draw(renderer, mesh, Camera.from_direction([0.3, 0.2, 0.9]))
+            renderer.close()
+            hits = stub.Search(retrieval_pb2.SearchRequest(sketch=_png(sketch), k=3), timeout=30).hits
+            assert hits[0].model_id == "Teddy/bear"
+    assert (store / "Teddy" / "bear.off").is_file()
+    with running(RetrievalService(load_config(port=0, index_dir=live))) as address:  # persisted
+        info = retrieval_pb2_grpc.RetrievalStub(channel_to(address)).GetIndexInfo(
+            retrieval_pb2.GetIndexInfoRequest(), timeout=5)
+        assert info.models == 21 and "Teddy" in info.categories
+
+
+def test_add_models_with_render_down_is_unavailable(index_dir, tmp_path, channel_to):
+    live = tmp_path / "live"
+    shutil.copytree(index_dir, live)
+    config = load_config(port=0, index_dir=live, model_dir=tmp_path / "store", render_address="127.0.0.1:1",
+                         downstream_timeout_s=3.0)
+    mesh = formats.export_mesh(trimesh.creation.box(), "off")
+    with running(RetrievalService(config)) as address:
+        stub = retrieval_pb2_grpc.RetrievalStub(channel_to(address))
+        new = retrieval_pb2.NewModel(category="Box", name="b1", mesh=common_pb2.Mesh(data=mesh, format="off"))
+        with pytest.raises(grpc.RpcError) as e:
+            stub.AddModels(retrieval_pb2.AddModelsRequest(models=[new]), timeout=20)
+        assert e.value.code() in (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.DEADLINE_EXCEEDED)
+        assert stub.GetIndexInfo(retrieval_pb2.GetIndexInfoRequest(), timeout=5).models == 20  # nothing lost
+    assert not (tmp_path / "store" / "Box").exists()
