@@ -434,27 +434,27 @@ def _vase(p: dict) -> list[trimesh.Trimesh]:
 
 # --- FourLeg ------------------------------------------------------------------------------------
 _ANIMALS = (
-    dict(body=(0.16, 0.17, 0.40), leg_len=0.42, leg_r=(0.055, 0.04), neck_len=0.16, neck_angle=55.0,
-         neck_r=0.085, head=(0.11, 0.11, 0.14), head_angle=0.0, snout=(0.12, 0.05, 0.0),
-         ears="up", ear_size=0.09, tail=(0.30, 50.0, 0.9, 0.03), horns=0.0),  # dog
+    dict(body=(0.17, 0.18, 0.44), leg_len=0.38, leg_r=(0.055, 0.04), neck_len=0.15, neck_angle=50.0,
+         neck_r=0.085, head=(0.10, 0.10, 0.15), head_angle=0.0, snout=(0.17, 0.05, 0.0),
+         ears="floppy", ear_size=0.12, tail=(0.32, 45.0, 0.6, 0.03), horns=0.0),  # dog
     dict(body=(0.22, 0.26, 0.62), leg_len=0.85, leg_r=(0.07, 0.045), neck_len=0.55, neck_angle=58.0,
          neck_r=0.11, head=(0.09, 0.10, 0.24), head_angle=-50.0, snout=(0.0, 0.0, 0.0),
          ears="up", ear_size=0.08, tail=(0.55, -60.0, -0.4, 0.05), horns=0.0),  # horse
     dict(body=(0.12, 0.12, 0.52), leg_len=0.14, leg_r=(0.045, 0.035), neck_len=0.12, neck_angle=45.0,
          neck_r=0.07, head=(0.08, 0.08, 0.11), head_angle=-5.0, snout=(0.13, 0.04, 0.0),
          ears="floppy", ear_size=0.12, tail=(0.30, 20.0, 0.3, 0.02), horns=0.0),  # dachshund
-    dict(body=(0.12, 0.13, 0.34), leg_len=0.32, leg_r=(0.04, 0.03), neck_len=0.10, neck_angle=50.0,
-         neck_r=0.065, head=(0.10, 0.09, 0.09), head_angle=0.0, snout=(0.04, 0.035, 0.0),
-         ears="up", ear_size=0.08, tail=(0.55, 75.0, 1.6, 0.025), horns=0.0),  # cat, tail curled up
+    dict(body=(0.42, 0.44, 0.70), leg_len=0.70, leg_r=(0.15, 0.14), neck_len=0.0, neck_angle=30.0,
+         neck_r=0.25, head=(0.24, 0.26, 0.26), head_angle=-10.0, snout=(0.75, 0.08, 1.2),
+         ears="big", ear_size=0.34, tail=(0.40, -70.0, 0.0, 0.03), horns=0.0),  # elephant, trunk
     dict(body=(0.20, 0.24, 0.50), leg_len=1.10, leg_r=(0.06, 0.04), neck_len=1.10, neck_angle=72.0,
          neck_r=0.09, head=(0.07, 0.08, 0.16), head_angle=-25.0, snout=(0.0, 0.0, 0.0),
          ears="up", ear_size=0.06, tail=(0.45, -65.0, 0.0, 0.025), horns=0.07),  # giraffe
     dict(body=(0.26, 0.25, 0.48), leg_len=0.18, leg_r=(0.07, 0.055), neck_len=0.0, neck_angle=20.0,
          neck_r=0.16, head=(0.16, 0.15, 0.16), head_angle=-5.0, snout=(0.08, 0.075, 0.0),
          ears="up", ear_size=0.08, tail=(0.16, 30.0, 2.4, 0.02), horns=0.0),  # pig
-    dict(body=(0.42, 0.44, 0.70), leg_len=0.70, leg_r=(0.15, 0.14), neck_len=0.0, neck_angle=30.0,
-         neck_r=0.25, head=(0.24, 0.26, 0.26), head_angle=-10.0, snout=(0.75, 0.08, 1.2),
-         ears="big", ear_size=0.34, tail=(0.40, -70.0, 0.0, 0.03), horns=0.0),  # elephant, trunk
+    dict(body=(0.12, 0.13, 0.34), leg_len=0.32, leg_r=(0.04, 0.03), neck_len=0.10, neck_angle=50.0,
+         neck_r=0.065, head=(0.10, 0.09, 0.09), head_angle=0.0, snout=(0.04, 0.035, 0.0),
+         ears="up", ear_size=0.08, tail=(0.55, 75.0, 1.6, 0.025), horns=0.0),  # cat, tail curled up
     dict(body=(0.28, 0.30, 0.62), leg_len=0.55, leg_r=(0.08, 0.06), neck_len=0.16, neck_angle=30.0,
          neck_r=0.16, head=(0.12, 0.14, 0.20), head_angle=-35.0, snout=(0.0, 0.0, 0.0),
          ears="side", ear_size=0.10, tail=(0.60, -75.0, 0.0, 0.03), horns=0.14),  # cow

@@ -189,9 +189,13 @@ def test_stale_format_version_is_refused(saved):
 
 def test_other_descriptor_params_are_refused(saved):
     with pytest.raises(IndexParamsError, match="vocab_size: built 64, requested 1000"):
-        SketchIndex.load(saved)  # the plugin's defaults: a 1000-word vocabulary
+        SketchIndex.load(saved, descriptor_factory=lambda name: GalifBof())  # a 1000-word vocabulary
     with pytest.raises(IndexParamsError, match="peak_frequency"):
         SketchIndex.load(saved, descriptor_factory=lambda name: GalifBof(vocab_size=64, peak_frequency=0.12))
+
+
+def test_default_load_uses_the_parameters_it_was_built_with(saved):
+    assert SketchIndex.load(saved).descriptor.params()["vocab_size"] == 64
 
 
 def test_add_to_a_loaded_index_persists(saved):
