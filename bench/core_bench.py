@@ -40,9 +40,9 @@ def percentile(values, q) -> float:
 
 
 def bench(data: Path, workers: int | None, queries: int, aligns: int) -> dict:
-    from cloudsketch.v1 import align_pb2, align_pb2_grpc, common_pb2, retrieval_pb2, retrieval_pb2_grpc
     from clients.cli.index_build import build_index
     from clients.cli.stack import run_stack
+    from cloudsketch.v1 import align_pb2, align_pb2_grpc, common_pb2, retrieval_pb2, retrieval_pb2_grpc
     from services.align.sampling import sample_surface
     from services.core import formats
     from services.core.camera import Camera
@@ -137,8 +137,8 @@ descriptor galif-bof (1000 words), backend faiss-flat, {r['workers']} render pro
 | figure | value |
 |---|---|
 | index build (render + features + vocabulary + encode), {r['models']} x {r['views']} views | {r['index_build_s']} s |
-| Search over gRPC, k=10, p50 / p95 ({r['search_queries']} sketches) | {r['search_ms_p50']} / {r['search_ms_p95']} ms |
-| Align over gRPC, 2,000-point cloud, p50 / p95 ({r['align_runs']} runs) | {r['align_ms_p50']} / {r['align_ms_p95']} ms |
+| Search over gRPC, k=10, p50 / p95 ({r["search_queries"]} queries) | {r['search_ms_p50']} / {r['search_ms_p95']} ms |
+| Align over gRPC, 2,000 points, p50 / p95 ({r['align_runs']} runs) | {r['align_ms_p50']} / {r['align_ms_p95']} ms |
 | ICP iterations, median | {r['align_iterations_median']:.0f} |
 
 Raw: `{json.dumps(r)}`

@@ -31,6 +31,12 @@ def _search(args) -> int:
     return run_search(args)
 
 
+def _up(args) -> int:
+    from .up import run_up
+
+    return run_up(args)
+
+
 def _demo(args) -> int:
     from .demo import run_demo
 
@@ -71,6 +77,16 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--server", default=None, help="retrieval service HOST:PORT (default from config)")
     q.add_argument("--timeout", type=float, default=30.0)
     q.set_defaults(func=_search)
+
+    u = sub.add_parser("up", help="start render, retrieval, align and session on this machine")
+    u.add_argument("--models", type=Path, default=None, help="model store folder (<Category>/<model>.<ext>)")
+    u.add_argument("--index", type=Path, default=None, help="index directory from `cloudsketch index build`")
+    u.add_argument("--any-port", action="store_true", help="free ports instead of the configured ones")
+    u.set_defaults(func=_up)
+
+    from .session_cmd import add_parser as add_session_parser
+
+    add_session_parser(sub)
 
     d = sub.add_parser("demo", help="build a small database, sketch, retrieve, align: the whole loop")
     d.add_argument("--out", type=Path, default=Path("out/demo"))

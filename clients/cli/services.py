@@ -11,6 +11,7 @@ SERVICES = {
     "render": ("services.render.server", "RenderService"),
     "retrieval": ("services.retrieval.server", "RetrievalService"),
     "align": ("services.align.server", "AlignService"),
+    "session": ("services.session.server", "SessionService"),
 }
 
 log = logging.getLogger("cloudsketch.cli")
@@ -27,7 +28,6 @@ def build_service(name: str, config_path=None, **overrides):
 def run_service(name: str, config_path=None, **overrides) -> None:
     service, config = build_service(name, config_path, **overrides)
     try:
-        run_until_signal(service.bindings, config,
-                         on_ready=lambda port: print(f"{name} listening on {config.host}:{port}", flush=True))
+        run_until_signal(service, on_ready=lambda port: print(f"{name} listening on {config.host}:{port}", flush=True))
     finally:
         service.close()

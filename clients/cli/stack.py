@@ -4,7 +4,7 @@ from __future__ import annotations
 import contextlib
 from dataclasses import dataclass, field
 
-from services.core.server import serve
+from services.core.server import serve_service
 
 from .services import build_service
 
@@ -12,6 +12,7 @@ from .services import build_service
 @dataclass
 class Stack:
     addresses: dict[str, str] = field(default_factory=dict)
+    redis_url: str | None = None
 
 
 @contextlib.contextmanager
@@ -28,6 +29,6 @@ def run_stack(names, config_path=None, host: str = "127.0.0.1", overrides: dict 
             kw = {k: (v(stack) if callable(v) else v) for k, v in overrides.get(name, {}).items()}
             service, config = build_service(name, config_path, **kw)
             exits.callback(service.close)
-            _, port = exits.enter_context(serve(service.bindings, config))
+            _, port = exits.enter_context(serve_service(service))
             stack.addresses[name] = f"{host}:{port}"
         yield stack

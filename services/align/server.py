@@ -70,7 +70,8 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
         result = self.aligner.align(np.hstack([points, normals]), cloud, init, params)
         return align_pb2.AlignResponse(pose=convert.matrix_to_proto(result.pose), fitness=result.fitness,
                                        inlier_rmse=result.inlier_rmse, iterations=result.iterations,
-                                       seconds=time.perf_counter() - start)
+                                       seconds=time.perf_counter() - start,
+                                       initial_pose=convert.matrix_to_proto(init))
 
 
 class AlignService:

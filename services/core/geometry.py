@@ -44,3 +44,14 @@ def normalize_mesh(mesh):
     out = mesh.copy()
     out.vertices = norm.apply(mesh.vertices)
     return out, norm
+
+
+def point_to_mesh_distance(points: np.ndarray, mesh) -> np.ndarray:
+    """Exact unsigned distance of each point to the mesh surface (Open3D's raycasting scene)."""
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
+                        o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)))
+    query = o3d.core.Tensor(np.asarray(points, dtype=np.float32).reshape(-1, 3))
+    return scene.compute_distance(query).numpy().astype(np.float64)

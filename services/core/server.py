@@ -69,13 +69,17 @@ def serve(bindings: Iterable[ServiceBinding], config: ServiceConfig,
         log.info("%s stopped", ", ".join(names))
 
 
-def run_until_signal(bindings: Iterable[ServiceBinding], config: ServiceConfig,
-                     on_ready: Callable[[int], None] | None = None, **kw) -> None:
+def serve_service(service):
+    """serve() for a service object: its bindings, config and (optional) interceptors."""
+    return serve(service.bindings, service.config, getattr(service, "interceptors", ()))
+
+
+def run_until_signal(service, on_ready: Callable[[int], None] | None = None) -> None:
     """Serve until SIGTERM or SIGINT, then shut down gracefully."""
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
-        with serve(bindings, config, **kw) as (_, port):
+        with serve_service(service) as (_, port):
             if on_ready:
                 on_ready(port)
             stop.wait()

@@ -113,7 +113,7 @@ def _drop_specks(lines: np.ndarray, min_length: int) -> np.ndarray:
     """Removes 8-connected components whose bounding box is under min_length px on both sides."""
     if min_length <= 1 or not lines.any():
         return lines
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(lines.astype(np.uint8), connectivity=8)
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(lines.astype(np.uint8), connectivity=8)
     keep = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]) >= min_length
     keep[0] = False  # label 0 is the background
     return keep[labels]

@@ -82,6 +82,7 @@ class _Entry:
     """One cached mesh: the trimesh (held so its id cannot be reused) and its scene nodes."""
 
     mesh: object
+    content: int  # hash(mesh) when uploaded
     flat: object  # pyrender Node
     smooth: object | None
 
@@ -96,17 +97,15 @@ def _encode(normals: np.ndarray) -> np.ndarray:
     return rgba
 
 
+# Per-pixel maths works on planar (3, K) arrays of the K covered pixels: BLAS-friendly 3xK
+# products and contiguous rows, several times faster than (K, 3) rows at these sizes.
+
 def _decode(px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Resolved RGBA pixels (K, 4) uint8 -> coverage-scaled normals (K, 3) and coverage (K,)."""
-    px = px.astype(np.float32)
-    alpha = px[:, 3:] / 255.0
-    # resolved = a * (127.5 + 127.5 n) + (1 - a) * BG  =>  a * n
-    return (px[:, :3] - (1.0 - alpha) * _BG_BYTE - alpha * 127.5) / 127.5, alpha[:, 0]
-
-
-def _normalise(v: np.ndarray) -> np.ndarray:
-    norm = np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
-    return np.divide(v, norm, out=np.zeros_like(v), where=norm > 1e-6)
+    """Resolved RGBA pixels (K, 4) uint8 -> planar normals (3, K) up to a positive scale, coverage (K,)."""
+    planar = px.T.astype(np.float32)
+    alpha = planar[3] / 255.0
+    # resolved = a * 127.5 * (1 + n) + (1 - a) * BG, so resolved - BG + a * (BG - 127.5) = 127.5 * a * n
+    return planar[:3] - (_BG_BYTE - (_BG_BYTE - 127.5) * alpha), alpha
 
 
 def _depth_from_pyrender(depth: np.ndarray, camera: Camera) -> np.ndarray:
@@ -122,25 +121,28 @@ def _depth_from_pyrender(depth: np.ndarray, camera: Camera) -> np.ndarray:
 
 
 def _view_vectors(camera: Camera) -> np.ndarray:
-    """Per-pixel camera-space direction towards the eye (H*W, 3); one vector for orthographic."""
+    """Per-pixel camera-space direction towards the eye, planar (3, H*W); one (3, 1) if orthographic."""
     if camera.projection == ORTHOGRAPHIC:
-        return np.array([0.0, 0.0, 1.0], dtype=np.float32)
+        return np.array([[0.0], [0.0], [1.0]], dtype=np.float32)
     f = 1.0 / np.tan(np.radians(camera.yfov_deg) / 2)
     x_ndc = (np.arange(camera.width, dtype=np.float32) + 0.5) / camera.width * 2 - 1
     y_ndc = 1 - (np.arange(camera.height, dtype=np.float32) + 0.5) / camera.height * 2
-    view = np.empty((camera.height, camera.width, 3), dtype=np.float32)
-    view[..., 0] = -x_ndc[None, :] * camera.aspect / f
-    view[..., 1] = -y_ndc[:, None] / f
-    view[..., 2] = 1.0
-    return view.reshape(-1, 3)
+    view = np.empty((3, camera.height, camera.width), dtype=np.float32)
+    view[0] = -x_ndc[None, :] * camera.aspect / f
+    view[1] = -y_ndc[:, None] / f
+    view[2] = 1.0
+    return view.reshape(3, -1)
 
 
 def _to_camera(raw: np.ndarray, normal_matrix: np.ndarray, view_vec: np.ndarray) -> np.ndarray:
-    """Object-space (coverage-scaled) normals (K, 3) -> unit camera-space normals facing the eye."""
-    n = _normalise(raw @ normal_matrix.T)
+    """Object-space normals up to scale (3, K) -> unit camera-space normals (3, K) facing the eye."""
+    n = normal_matrix @ raw
+    norm = np.sqrt(np.einsum("ij,ij->j", n, n))
     # A face seen from behind (inconsistent winding, open sheets) still faces the viewer.
-    facing = n @ view_vec if view_vec.ndim == 1 else np.einsum("ij,ij->i", n, view_vec)
-    n[facing < 0] *= -1.0
+    facing = np.einsum("ij,ij->j", n, np.broadcast_to(view_vec, n.shape))
+    scale = np.divide(np.where(facing < 0, -1.0, 1.0).astype(np.float32), norm,
+                      out=np.zeros_like(norm), where=norm > 1e-3)
+    n *= scale
     return n
 
 
@@ -151,10 +153,48 @@ def _normal_matrix(camera: Camera, pose: np.ndarray) -> np.ndarray:
 
 
 def shade(normals: np.ndarray, coverage: np.ndarray) -> np.ndarray:
-    """Lambert lighting of camera-space normals (K, 3), composited on white by coverage -> (K,) gray."""
-    lam = _AMBIENT + np.clip(normals @ _LIGHTS.T, 0.0, None) @ _LIGHT_WEIGHTS
+    """Lambert lighting of planar camera-space normals (3, K), on white by coverage -> (K,) gray."""
+    lam = _AMBIENT + _LIGHT_WEIGHTS @ np.maximum(_LIGHTS @ normals, 0.0)
     gray = np.minimum(_ALBEDO * lam, _ALBEDO)
     return gray * coverage + _BACKGROUND * (1.0 - coverage)
+
+
+def _gather(rgba: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """RGBA pixels at flat indices idx as (K, 4) uint8, moving each pixel as one 4-byte word."""
+    words = np.ascontiguousarray(rgba).view(np.uint32).reshape(-1)
+    return words[idx].view(np.uint8).reshape(-1, 4)
+
+
+def _scatter_rows(values: np.ndarray, idx: np.ndarray, size: int) -> np.ndarray:
+    """(size, 3) float32 zeros with planar `values` (3, K) placed at rows idx (one 12-byte move each)."""
+    out = np.zeros((size, 3), dtype=np.float32)
+    row = np.dtype((np.void, 12))
+    out.view(row).reshape(-1)[idx] = np.ascontiguousarray(values.T, dtype=np.float32).view(row).reshape(-1)
+    return out
+
+
+def _camera_key(camera: Camera) -> tuple:
+    """What the pyrender camera and the per-pixel view vectors depend on (not the pose)."""
+    if camera.projection == ORTHOGRAPHIC:
+        return (ORTHOGRAPHIC, camera.ortho_scale, camera.width, camera.height, camera.znear, camera.zfar)
+    return (camera.projection, camera.yfov_deg, camera.width, camera.height, camera.znear, camera.zfar)
+
+
+def _pyrender_camera(pr, key: tuple):
+    projection, size, width, height, znear, zfar = key
+    aspect = width / height
+    if projection == ORTHOGRAPHIC:
+        return pr.OrthographicCamera(xmag=size * aspect, ymag=size, znear=znear, zfar=zfar)
+    return pr.PerspectiveCamera(yfov=np.radians(size), aspectRatio=aspect, znear=znear, zfar=zfar)
+
+
+def _check_pose(pose) -> np.ndarray:
+    m = np.eye(4) if pose is None else np.asarray(pose, dtype=np.float64)
+    if m.shape != (4, 4) or not np.isfinite(m).all():
+        raise ValueError(f"pose must be a finite 4x4 matrix, got shape {m.shape}")
+    if abs(np.linalg.det(m[:3, :3])) < 1e-12:
+        raise ValueError("pose must be invertible (its 3x3 part is singular)")
+    return m
 
 
 class PyrenderRenderer(Renderer):
@@ -168,7 +208,7 @@ class PyrenderRenderer(Renderer):
         if cache_size < 1:
             raise ValueError(f"renderer cache_size must be >= 1, got {cache_size}")
         _select_platform(platform)
-        import pyrender  # noqa: PLC0415 - must follow _select_platform
+        import pyrender  # only now: importing it imports OpenGL, which fixes the platform
 
         self.platform = platform
         self.shading = shading
@@ -181,7 +221,6 @@ class PyrenderRenderer(Renderer):
         self._scene = pyrender.Scene(bg_color=[_BG_BYTE / 255.0] * 3 + [0.0], ambient_light=[0.0] * 3)
         self._cam_node = None
         self._cam_key = None
-        self._view_key = None
         self._view_vec = None
         try:
             self._offscreen = pyrender.OffscreenRenderer(256, 256)
@@ -192,24 +231,32 @@ class PyrenderRenderer(Renderer):
 
     # --- mesh cache ---------------------------------------------------------------------
     def _entry(self, mesh) -> _Entry:
-        vertices = np.asarray(mesh.vertices)
-        faces = np.asarray(mesh.faces)
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise TypeError(f"render expects a trimesh.Trimesh, got {type(mesh).__name__}")
+        vertices, faces = np.asarray(mesh.vertices), np.asarray(mesh.faces)
         if len(vertices) == 0 or len(faces) == 0:
             raise ValueError("cannot render an empty mesh (no vertices or faces)")
+        # The entry holds the mesh, so its id is not reused while cached; trimesh's content hash
+        # (cached until the arrays change) catches a mesh edited in place.
         key = (id(mesh), len(vertices), len(faces))
         entry = self._cache.get(key)
-        if entry is not None and entry.mesh is mesh:
+        if entry is not None and entry.mesh is mesh and entry.content == hash(mesh):
             self._cache.move_to_end(key)
             return entry
+        if entry is not None:
+            self._evict(key)
         entry = self._build(mesh, vertices, faces)
         self._cache[key] = entry
         while len(self._cache) > self._cache_size:
-            _, old = self._cache.popitem(last=False)
-            for node in old.nodes():
-                self._scene.remove_node(node)  # pyrender frees its GL buffers on the next render
-            if self._visible is old:
-                self._visible = None
+            self._evict(next(iter(self._cache)))
         return entry
+
+    def _evict(self, key: tuple) -> None:
+        old = self._cache.pop(key)
+        for node in old.nodes():
+            self._scene.remove_node(node)  # pyrender frees its GL buffers on the next render
+        if self._visible is old:
+            self._visible = None
 
     def _build(self, mesh, vertices: np.ndarray, faces: np.ndarray) -> _Entry:
         pr = self._pr
@@ -225,7 +272,7 @@ class PyrenderRenderer(Renderer):
                                   indices=np.asarray(split.faces, dtype=np.uint32),
                                   color_0=_encode(split.vertex_normals), mode=_TRIANGLES)
             nodes.append(self._mesh_node(smooth, v))
-        return _Entry(mesh=mesh, flat=nodes[0], smooth=nodes[1] if len(nodes) > 1 else None)
+        return _Entry(mesh=mesh, content=hash(mesh), flat=nodes[0], smooth=nodes[1] if len(nodes) > 1 else None)
 
     def _mesh_node(self, primitive, vertices: np.ndarray):
         pm = self._pr.Mesh([primitive], is_visible=False)
@@ -235,24 +282,16 @@ class PyrenderRenderer(Renderer):
 
     # --- camera -------------------------------------------------------------------------
     def _set_camera(self, camera: Camera) -> None:
-        pr = self._pr
-        if camera.projection == ORTHOGRAPHIC:
-            key = ("o", camera.ortho_scale * camera.aspect, camera.ortho_scale, camera.znear, camera.zfar)
-            make = lambda: pr.OrthographicCamera(xmag=key[1], ymag=key[2], znear=key[3], zfar=key[4])  # noqa: E731
-        else:
-            key = ("p", np.radians(camera.yfov_deg), camera.aspect, camera.znear, camera.zfar)
-            make = lambda: pr.PerspectiveCamera(yfov=key[1], aspectRatio=key[2], znear=key[3], zfar=key[4])  # noqa: E731
+        key = _camera_key(camera)
         if key != self._cam_key:
             if self._cam_node is not None:
                 self._scene.remove_node(self._cam_node)
-            self._cam_node = self._scene.add(make())
+            self._cam_node = self._scene.add(_pyrender_camera(self._pr, key))
             self._cam_key = key
+            self._view_vec = _view_vectors(camera)
         self._scene.set_pose(self._cam_node, camera.pose())
         if self._offscreen.viewport_width != camera.width or self._offscreen.viewport_height != camera.height:
             self._offscreen.viewport_width, self._offscreen.viewport_height = camera.width, camera.height
-        view_key = (key, camera.width, camera.height)
-        if view_key != self._view_key:
-            self._view_vec, self._view_key = _view_vectors(camera), view_key
 
     # --- rendering ----------------------------------------------------------------------
     def _show(self, entry: _Entry, pose: np.ndarray) -> None:
@@ -273,30 +312,31 @@ class PyrenderRenderer(Renderer):
     def render(self, mesh, camera: Camera, pose: np.ndarray | None = None) -> RenderResult:
         if self._offscreen is None:
             raise RuntimeError("renderer is closed")
-        pose = np.eye(4) if pose is None else np.asarray(pose, dtype=np.float64).reshape(4, 4)
+        pose = _check_pose(pose)
         entry = self._entry(mesh)
         self._set_camera(camera)
         self._show(entry, pose)
         rgba, depth = self._pass(entry.flat)
         depth = _depth_from_pyrender(depth, camera)
         # Work on covered pixels only: the model fills a fraction of the frame.
+        h, w = depth.shape
         idx = np.flatnonzero(rgba[..., 3])
-        view_vec = self._view_vec if self._view_vec.ndim == 1 else self._view_vec[idx]
+        covered = _gather(rgba, idx)
+        view_vec = self._view_vec if self._view_vec.shape[1] == 1 else self._view_vec[:, idx]
         nmat = _normal_matrix(camera, pose)
-        raw, coverage = _decode(rgba.reshape(-1, 4)[idx])
+        raw, coverage = _decode(covered)
         normals_k = _to_camera(raw, nmat, view_vec)
         shading_k = normals_k
         if entry.smooth is not None:
-            smooth_rgba = self._pass(entry.smooth)[0].reshape(-1, 4)[idx]
-            shading_k = _to_camera(_decode(smooth_rgba)[0], nmat, view_vec)
-        h, w = depth.shape
-        normals = np.zeros((h * w, 3), dtype=np.float32)
-        normals[idx] = normals_k
-        normals[depth.reshape(-1) <= 0] = 0.0
-        gray = np.full(h * w, _BACKGROUND, dtype=np.float32)
-        gray[idx] = shade(shading_k, coverage)
-        color = np.repeat(np.rint(gray).astype(np.uint8).reshape(h, w, 1), 3, axis=2)
-        return RenderResult(color=color, depth=depth, normals=normals.reshape(h, w, 3))
+            smooth_px = _gather(self._pass(entry.smooth)[0], idx)
+            shading_k = _to_camera(_decode(smooth_px)[0], nmat, view_vec)
+        has_depth = depth.reshape(-1)[idx] > 0  # RenderResult: normals are 0 where depth is 0
+        normals = _scatter_rows(normals_k[:, has_depth], idx[has_depth], h * w)
+        gray = np.full(h * w, 255, dtype=np.uint8)
+        gray[idx] = np.rint(shade(shading_k, coverage)).astype(np.uint8)
+        color = np.empty((h * w, 3), dtype=np.uint8)
+        color[:] = gray[:, None]
+        return RenderResult(color=color.reshape(h, w, 3), depth=depth, normals=normals.reshape(h, w, 3))
 
     def close(self) -> None:
         if self._offscreen is not None:

@@ -2,19 +2,48 @@
 from __future__ import annotations
 
 import contextlib
+import os
+import shutil
+from pathlib import Path
 
 import grpc
 import pytest
 
 from services.core.client import make_channel
-from services.core.server import serve
+from services.core.server import serve_service
+
+INDEX_CLASSES = ("Chair", "Cup", "FourLeg", "Vase")  # four classes (the paper's) x 5 real meshes
+
+
+@pytest.fixture(scope="session")
+def models_dir(psb_dir, tmp_path_factory):
+    """A model store of 20 real meshes from ../shared/data."""
+    root = tmp_path_factory.mktemp("models")
+    for cls in INDEX_CLASSES:
+        (root / cls).mkdir()
+        for path in sorted((psb_dir / cls).glob("*.off"), key=lambda p: int(p.stem))[:5]:
+            shutil.copy(path, root / cls / path.name)
+    return root
+
+
+@pytest.fixture(scope="session")
+def index_dir(models_dir, tmp_path_factory):
+    """Their index, built by `cloudsketch index build`'s code (real rendering, 102 views each)."""
+    from clients.cli.index_build import build_index
+
+    # CLOUDSKETCH_TEST_CACHE (developers only) keeps the index between runs; CI builds it afresh.
+    cache = os.environ.get("CLOUDSKETCH_TEST_CACHE")
+    out = Path(cache) / "integration-index" if cache else tmp_path_factory.mktemp("index") / "idx"
+    if not (out / "manifest.json").is_file():
+        build_index(models_dir, out, progress=False)
+    return out
 
 
 @contextlib.contextmanager
 def running(service):
     """Serve `service` (anything with bindings, config and close) -> its loopback address."""
     try:
-        with serve(service.bindings, service.config) as (_, port):
+        with serve_service(service) as (_, port):
             yield f"127.0.0.1:{port}"
     finally:
         service.close()

@@ -10,7 +10,6 @@ import pytest
 import trimesh
 
 from cloudsketch.v1 import common_pb2, retrieval_pb2, retrieval_pb2_grpc
-from clients.cli.index_build import build_index
 from services.core import formats
 from services.core.camera import Camera
 from services.core.geometry import normalize_mesh
@@ -23,26 +22,7 @@ from services.render.server import load_config as render_config
 from services.retrieval.index import IndexIntegrityError
 from services.retrieval.server import RetrievalService, load_config
 
-from .conftest import assert_health_and_reflection, assert_status, running
-
-CLASSES = ("Airplane", "Chair", "Cup", "FourLeg")
-
-
-@pytest.fixture(scope="module")
-def models_dir(psb_dir, tmp_path_factory):
-    root = tmp_path_factory.mktemp("models")
-    for cls in CLASSES:
-        (root / cls).mkdir()
-        for path in sorted((psb_dir / cls).glob("*.off"), key=lambda p: int(p.stem))[:5]:
-            shutil.copy(path, root / cls / path.name)
-    return root
-
-
-@pytest.fixture(scope="module")
-def index_dir(models_dir, tmp_path_factory):
-    out = tmp_path_factory.mktemp("index") / "idx"
-    build_index(models_dir, out, progress=False)
-    return out
+from .conftest import INDEX_CLASSES, assert_health_and_reflection, assert_status, running
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +54,7 @@ def test_health_reflection_and_info(retrieval_address, channel_to, stub):
     assert_health_and_reflection(channel_to(retrieval_address), "cloudsketch.v1.Retrieval")
     info = stub.GetIndexInfo(retrieval_pb2.GetIndexInfoRequest(), timeout=5)
     assert (info.models, info.views, info.descriptor) == (20, 20 * 102, "galif-bof")
-    assert sorted(info.categories) == list(CLASSES)
+    assert sorted(info.categories) == list(INDEX_CLASSES)
 
 
 def test_unseen_views_rank_the_model_in_the_top_5(stub, models_dir):
@@ -103,8 +83,8 @@ def test_category_filter_and_hit_fields(stub, models_dir):
     mesh, _ = normalize_mesh(formats.load_mesh(sorted(models_dir.glob("Cup/*.off"))[0]))
     sketch = draw(renderer, mesh, Camera.from_direction([0.1, 0.5, 0.9]))
     renderer.close()
-    resp = stub.Search(retrieval_pb2.SearchRequest(sketch=_png(sketch), k=3, category="Chair"), timeout=30)
-    assert [h.category for h in resp.hits] == ["Chair"] * 3
+    resp = stub.Search(retrieval_pb2.SearchRequest(sketch=_png(sketch), k=3, category="Vase"), timeout=30)
+    assert [h.category for h in resp.hits] == ["Vase"] * 3
     scores = [h.score for h in resp.hits]
     assert scores == sorted(scores, reverse=True)
     h = resp.hits[0]

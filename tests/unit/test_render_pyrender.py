@@ -133,6 +133,15 @@ def test_mesh_cache_reuses_uploads(box):
         r.close()
 
 
+def test_mesh_edited_in_place_is_uploaded_again(renderer):
+    mesh = trimesh.creation.box(extents=(0.5, 0.5, 0.5))
+    cam = Camera(width=64, height=64)
+    before = (renderer.render(mesh, cam).depth > 0).sum()
+    mesh.vertices *= 2.0  # same object, same counts, new content
+    after = (renderer.render(mesh, cam).depth > 0).sum()
+    assert after > 3 * before
+
+
 def test_smooth_shading_keeps_geometry(renderer, box):
     r = PyrenderRenderer(platform=default_platform(), shading="smooth")
     try:
@@ -156,6 +165,13 @@ def test_rejects_bad_arguments(renderer):
         PyrenderRenderer(shading="toon")
     with pytest.raises(ValueError, match="empty"):
         renderer.render(trimesh.Trimesh(), Camera())
+    with pytest.raises(TypeError, match="Trimesh"):
+        renderer.render(trimesh.Scene(), Camera())
+    box = trimesh.creation.box()
+    with pytest.raises(ValueError, match="4x4"):
+        renderer.render(box, Camera(), np.full((4, 4), np.nan))
+    with pytest.raises(ValueError, match="singular"):
+        renderer.render(box, Camera(), np.diag([1.0, 0.0, 1.0, 1.0]))
 
 
 def test_platform_is_per_process(renderer):

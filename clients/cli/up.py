@@ -1,0 +1,133 @@
+"""`cloudsketch up`: render, retrieval, align and session on one machine, until Ctrl-C.
+
+The session store: the Redis at CLOUDSKETCH_REDIS_URL when set; else a private redis-server
+when the binary exists; else the in-memory store (sessions then live in this process only).
+"""
+from __future__ import annotations
+
+import contextlib
+import importlib
+import logging
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+log = logging.getLogger("cloudsketch.up")
+
+ORDER = ("render", "retrieval", "align", "session")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def private_redis(binary: str = "redis-server"):
+    """A redis-server on a free loopback port in a temporary directory -> its URL."""
+    import redis
+
+    port = free_port()
+    workdir = tempfile.mkdtemp(prefix="cloudsketch-redis-")
+    proc = subprocess.Popen([binary, "--port", str(port), "--bind", "127.0.0.1", "--save", "",
+                             "--appendonly", "no", "--dir", workdir], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    url = f"redis://127.0.0.1:{port}/0"
+    try:
+        client = redis.Redis.from_url(url, socket_connect_timeout=0.5)
+        for _ in range(100):
+            try:
+                client.ping()
+                break
+            except redis.ConnectionError:
+                if proc.poll() is not None:
+                    raise RuntimeError(f"redis-server exited with {proc.returncode}") from None
+                time.sleep(0.05)
+        yield url
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def session_store_url():
+    """The Redis URL to use (None: the in-memory store), following the rule in the module doc."""
+    url = os.environ.get("CLOUDSKETCH_REDIS_URL")
+    if url:
+        yield url
+    elif shutil.which("redis-server"):
+        with private_redis() as url:
+            log.info("session store: private redis-server at %s", url)
+            yield url
+    else:
+        log.warning("no CLOUDSKETCH_REDIS_URL and no redis-server binary: using the in-memory store; "
+                    "sessions live in this process only")
+        yield None
+
+
+def stack_overrides(models: Path, index: Path, redis_url: str | None, ports: dict | None = None) -> dict:
+    """Config overrides that wire the four services to each other (ports 0: any free one)."""
+    ports = ports or {}
+    common = {"model_dir": Path(models)}
+    return {
+        "render": {**common, "port": ports.get("render", 0)},
+        "retrieval": {**common, "port": ports.get("retrieval", 0), "index_dir": Path(index),
+                      "render_address": lambda s: s.addresses["render"]},
+        "align": {**common, "port": ports.get("align", 0)},
+        "session": {**common, "port": ports.get("session", 0), "redis_url": redis_url,
+                    "render_address": lambda s: s.addresses["render"],
+                    "retrieval_address": lambda s: s.addresses["retrieval"],
+                    "align_address": lambda s: s.addresses["align"]},
+    }
+
+
+@contextlib.contextmanager
+def running_stack(models: Path, index: Path, config_path=None, ports: dict | None = None):
+    from services.core.client import wait_healthy
+
+    from .stack import run_stack
+
+    with session_store_url() as url, run_stack(ORDER, config_path,
+                                               overrides=stack_overrides(models, index, url, ports)) as stack:
+        for address in stack.addresses.values():
+            wait_healthy(address, timeout=30)
+        stack.redis_url = url
+        yield stack
+
+
+def configured_ports(config_path=None) -> dict:
+    """Each service's configured port (defaults 50050-50053, or CLOUDSKETCH_<SERVICE>_PORT)."""
+    from .services import SERVICES
+
+    return {name: importlib.import_module(SERVICES[name][0]).load_config(config_path).port for name in ORDER}
+
+
+def run_up(args) -> int:
+    from services.retrieval.server import load_config
+
+    cfg = load_config(args.config)
+    models = args.models or cfg.model_dir
+    index = args.index or cfg.index_dir
+    if models is None or index is None:
+        raise SystemExit("cloudsketch up: give --models DIR and --index DIR (or set CLOUDSKETCH_RETRIEVAL_MODEL_DIR "
+                         "and CLOUDSKETCH_RETRIEVAL_INDEX_DIR); build an index with `cloudsketch index build`")
+    ports = {} if args.any_port else configured_ports(args.config)
+    stop = threading.Event()
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda *_: stop.set())
+    with running_stack(models, index, args.config, ports) as stack:
+        for name in ORDER:
+            print(f"{name:<10} {stack.addresses[name]}", flush=True)
+        print(f"session store: {stack.redis_url or 'in-memory (this process only)'}", flush=True)
+        print("all services healthy; Ctrl-C stops them", flush=True)
+        stop.wait()
+    print("stopped", flush=True)
+    return 0

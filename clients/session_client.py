@@ -1,0 +1,70 @@
+"""A thin client of cloudsketch.v1.Session: the bearer token and a deadline on every call."""
+from __future__ import annotations
+
+from cloudsketch.v1 import common_pb2, session_pb2, session_pb2_grpc
+from services.core import convert
+from services.core.client import make_channel
+
+
+class SessionClient:
+    def __init__(self, address: str, token: str, timeout: float = 120.0):
+        self.channel = make_channel(address)
+        self.stub = session_pb2_grpc.SessionStub(self.channel)
+        self.metadata = (("authorization", f"Bearer {token}"),)
+        self.timeout = timeout
+
+    def close(self) -> None:
+        self.channel.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def call(self, method: str, request, timeout: float | None = None):
+        return getattr(self.stub, method)(request, metadata=self.metadata, timeout=timeout or self.timeout)
+
+    def create(self, cloud: bytes | None = None, fmt: str = "ply") -> session_pb2.SessionInfo:
+        req = session_pb2.CreateSessionRequest()
+        if cloud is not None:
+            req.cloud.CopyFrom(common_pb2.PointCloud(data=cloud, format=fmt))
+        return self.call("CreateSession", req)
+
+    def submit_sketch(self, session_id: str, camera, png: bytes | None = None, strokes=None,
+                      reuse_contours: bool = False, k: int = 10, category: str = "",
+                      sketch_seconds: float = 0.0) -> session_pb2.SubmitSketchResponse:
+        req = session_pb2.SubmitSketchRequest(session_id=session_id, camera=convert.camera_to_proto(camera), k=k,
+                                              category=category, sketch_seconds=sketch_seconds)
+        if png is not None:
+            req.sketch.CopyFrom(common_pb2.Image(data=png, format="png"))
+        elif strokes is not None:
+            req.strokes.CopyFrom(strokes)
+        elif reuse_contours:
+            req.reuse_contours = True
+        return self.call("SubmitSketch", req)
+
+    def choose(self, session_id: str, hit_index: int = 0, iteration: int = -1) -> session_pb2.ChooseModelResponse:
+        return self.call("ChooseModel", session_pb2.ChooseModelRequest(session_id=session_id, iteration=iteration,
+                                                                       hit_index=hit_index))
+
+    def contours(self, session_id: str, camera=None) -> session_pb2.SessionContoursResponse:
+        req = session_pb2.SessionContoursRequest(session_id=session_id)
+        if camera is not None:
+            req.camera.CopyFrom(convert.camera_to_proto(camera))
+        return self.call("ExtractContours", req)
+
+    def revert(self, session_id: str, iteration: int) -> session_pb2.SessionInfo:
+        return self.call("Revert", session_pb2.RevertRequest(session_id=session_id, iteration=iteration))
+
+    def iterations(self, session_id: str) -> session_pb2.ListIterationsResponse:
+        return self.call("ListIterations", session_pb2.ListIterationsRequest(session_id=session_id))
+
+    def info(self, session_id: str) -> session_pb2.SessionInfo:
+        return self.call("GetSession", session_pb2.GetSessionRequest(session_id=session_id))
+
+    def export(self, session_id: str, fmt: str = "obj") -> session_pb2.ExportResponse:
+        return self.call("Export", session_pb2.ExportRequest(session_id=session_id, format=fmt))
+
+    def delete(self, session_id: str) -> None:
+        self.call("DeleteSession", session_pb2.DeleteSessionRequest(session_id=session_id))

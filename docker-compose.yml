@@ -1,0 +1,139 @@
+# cloudsketch, one container per service:  docker compose up --build   (see deploy/README.md)
+#
+#   session :50050  the front door, the only port published
+#   render :50051, retrieval :50052, align :50053  reachable inside the compose network only
+#   redis           the session store (AOF on)
+#   index           one-shot: builds the sketch index from the model store when there is none
+#
+# Every setting is a CLOUDSKETCH_<SECTION>_<FIELD> variable of that service's config dataclass
+# (services/*/config.py); tests/unit/test_deploy.py checks this file against them.
+
+x-cloudsketch: &cloudsketch
+  image: cloudsketch:local
+  build:
+    context: .
+    dockerfile: deploy/Dockerfile
+  init: true
+  restart: unless-stopped
+
+x-grpc-health: &grpc-health
+  interval: 10s
+  timeout: 5s
+  retries: 5
+  start_period: 30s
+
+services:
+  redis:
+    image: redis:7
+    command: ["redis-server", "--appendonly", "yes"]
+    volumes:
+      - redis-data:/data
+    healthcheck:
+      test: ["CMD", "redis-cli", "ping"]
+      interval: 5s
+      timeout: 3s
+      retries: 10
+    restart: unless-stopped
+
+  index:
+    <<: *cloudsketch
+    entrypoint: ["/app/deploy/init-index.sh"]
+    restart: "no"
+    environment:
+      CLOUDSKETCH_RETRIEVAL_MODEL_DIR: /data/models
+      # A directory inside the volume, not its mount point: the index is written to a sibling
+      # temporary directory and renamed into place, which needs both on the same filesystem.
+      CLOUDSKETCH_RETRIEVAL_INDEX_DIR: /data/index/current
+      CLOUDSKETCH_RENDER_PLATFORM: egl
+      SEED_DEMO_MODELS: "1"  # an empty model store gets the demo's parametric models
+    volumes:
+      - models:/data/models
+      - index:/data/index
+    healthcheck:
+      disable: true
+
+  render:
+    <<: *cloudsketch
+    command: ["serve", "render"]
+    environment:
+      CLOUDSKETCH_RENDER_HOST: 0.0.0.0
+      CLOUDSKETCH_RENDER_PORT: "50051"
+      CLOUDSKETCH_RENDER_MODEL_DIR: /data/models
+      # egl, not osmesa: Mesa's EGL (libegl-mesa0) renders headless on the CPU with no display,
+      # the same code uses a GPU when the container is given one, and it is faster than the
+      # OSMesa fallback. Set osmesa here only if EGL cannot start on your host.
+      CLOUDSKETCH_RENDER_PLATFORM: egl
+    volumes:
+      - models:/data/models:ro
+    healthcheck:
+      <<: *grpc-health
+      test: ["CMD", "python", "/app/deploy/healthcheck.py", "127.0.0.1:50051"]
+
+  retrieval:
+    <<: *cloudsketch
+    command: ["serve", "retrieval"]
+    environment:
+      CLOUDSKETCH_RETRIEVAL_HOST: 0.0.0.0
+      CLOUDSKETCH_RETRIEVAL_PORT: "50052"
+      # AddModels writes new models to the store and saves the index: both read-write here.
+      CLOUDSKETCH_RETRIEVAL_MODEL_DIR: /data/models
+      CLOUDSKETCH_RETRIEVAL_INDEX_DIR: /data/index/current
+      CLOUDSKETCH_RETRIEVAL_RENDER_ADDRESS: render:50051
+    volumes:
+      - models:/data/models
+      - index:/data/index
+    depends_on:
+      index:
+        condition: service_completed_successfully
+      render:
+        condition: service_healthy
+    healthcheck:
+      <<: *grpc-health
+      start_period: 60s  # loads the index first
+      test: ["CMD", "python", "/app/deploy/healthcheck.py", "127.0.0.1:50052"]
+
+  align:
+    <<: *cloudsketch
+    command: ["serve", "align"]
+    environment:
+      CLOUDSKETCH_ALIGN_HOST: 0.0.0.0
+      CLOUDSKETCH_ALIGN_PORT: "50053"
+      CLOUDSKETCH_ALIGN_MODEL_DIR: /data/models
+    volumes:
+      - models:/data/models:ro
+    healthcheck:
+      <<: *grpc-health
+      test: ["CMD", "python", "/app/deploy/healthcheck.py", "127.0.0.1:50053"]
+
+  session:
+    <<: *cloudsketch
+    command: ["serve", "session"]
+    environment:
+      CLOUDSKETCH_SESSION_HOST: 0.0.0.0
+      CLOUDSKETCH_SESSION_PORT: "50050"
+      CLOUDSKETCH_SESSION_MODEL_DIR: /data/models
+      CLOUDSKETCH_SESSION_RENDER_ADDRESS: render:50051
+      CLOUDSKETCH_SESSION_RETRIEVAL_ADDRESS: retrieval:50052
+      CLOUDSKETCH_SESSION_ALIGN_ADDRESS: align:50053
+      CLOUDSKETCH_REDIS_URL: redis://redis:6379/0
+    volumes:
+      - models:/data/models:ro
+    ports:
+      - "50050:50050"  # plaintext gRPC: see deploy/README.md on TLS before exposing it beyond this host
+    depends_on:
+      redis:
+        condition: service_healthy
+      render:
+        condition: service_healthy
+      retrieval:
+        condition: service_healthy
+      align:
+        condition: service_healthy
+    healthcheck:
+      <<: *grpc-health
+      test: ["CMD", "python", "/app/deploy/healthcheck.py", "127.0.0.1:50050"]
+
+volumes:
+  models:    # the model store: <Category>/<model>.<ext>
+  index:     # the sketch index, in index/current
+  redis-data:

@@ -1,0 +1,310 @@
+"""The session service: the paper's modelling loop, one session per user task, state in a store.
+
+Every call reads the session, checks its owner, calls render/retrieval/align over gRPC with
+the caller's remaining deadline, and records the outcome with an atomic update of the store.
+"""
+from __future__ import annotations
+
+import time
+import uuid
+
+import numpy as np
+
+from cloudsketch.v1 import (
+    align_pb2,
+    align_pb2_grpc,
+    common_pb2,
+    render_pb2,
+    render_pb2_grpc,
+    retrieval_pb2,
+    retrieval_pb2_grpc,
+    session_pb2,
+    session_pb2_grpc,
+)
+from services.core import convert, formats
+from services.core.camera import Camera
+from services.core.client import downstream_timeout, make_channel
+from services.core.config import load
+from services.core.errors import FailedPrecondition, InvalidArgument, NotFound, PermissionDenied
+from services.core.geometry import Normalization
+from services.core.limits import check
+from services.core.model_store import ModelStore
+from services.core.server import ServiceBinding
+from services.core.strokes import strokes_to_image
+
+from . import records
+from .auth import AuthInterceptor, identity_of
+from .config import SessionConfig
+from .store import StateStore, make_store
+
+CLOUD_BLOB = "cloud"
+
+
+class SessionServicer(session_pb2_grpc.SessionServicer):
+    def __init__(self, config: SessionConfig, store: StateStore, model_store: ModelStore | None):
+        self.config, self.store, self.models = config, store, model_store
+        limit = config.limits.max_message_bytes
+        self._channels = [make_channel(a, limit) for a in
+                          (config.render_address, config.retrieval_address, config.align_address)]
+        self.render = render_pb2_grpc.RenderStub(self._channels[0])
+        self.retrieval = retrieval_pb2_grpc.RetrievalStub(self._channels[1])
+        self.align = align_pb2_grpc.AlignStub(self._channels[2])
+
+    def close(self) -> None:
+        for ch in self._channels:
+            ch.close()
+
+    # --- helpers ------------------------------------------------------------------------------
+    def _timeout(self, context) -> float:
+        return downstream_timeout(context, self.config.downstream_timeout_s)
+
+    def _owned(self, session_id: str, context) -> dict:
+        if not session_id:
+            raise InvalidArgument("session_id is empty")
+        doc = self.store.get(session_id)
+        if doc["owner"] != identity_of(context):
+            raise PermissionDenied(f"session {session_id} belongs to another identity")
+        return doc
+
+    def _update(self, session_id: str, context, fn) -> dict:
+        identity = identity_of(context)
+
+        def guarded(doc):
+            if doc["owner"] != identity:
+                raise PermissionDenied(f"session {session_id} belongs to another identity")
+            doc = fn(doc)
+            doc["updated"] = time.time()
+            return doc
+
+        return self.store.update(session_id, guarded)
+
+    @staticmethod
+    def _iteration(doc: dict, index: int) -> dict:
+        its = doc["iterations"]
+        if not its:
+            raise FailedPrecondition("the session has no iteration yet: SubmitSketch first")
+        index = doc["current"] if index < 0 else index
+        if index >= len(its):
+            raise NotFound(f"iteration {index} does not exist (the session has {len(its)})")
+        return its[index]
+
+    def _cloud(self, session_id: str) -> bytes | None:
+        return self.store.get_blob(session_id, CLOUD_BLOB)
+
+    def _overlay(self, cloud: bytes, model_id: str, pose: np.ndarray, camera: Camera, context) -> common_pb2.Image:
+        req = render_pb2.RenderOverlayRequest(
+            cloud=common_pb2.PointCloud(data=cloud, format="f32"), model=common_pb2.ModelRef(model_id=model_id),
+            pose=convert.matrix_to_proto(pose), camera=convert.camera_to_proto(camera))
+        return self.render.RenderOverlay(req, timeout=self._timeout(context)).image
+
+    # --- the loop -------------------------------------------------------------------------------
+    def CreateSession(self, request, context):
+        owner = identity_of(context)
+        doc = {"owner": owner, "created": time.time(), "updated": time.time(), "cloud": None,
+               "iterations": [], "current": -1, "ttl_seconds": self.config.ttl_seconds}
+        session_id = uuid.uuid4().hex
+        points = None
+        if request.cloud.data:
+            points = formats.load_point_cloud(request.cloud.data, fmt=request.cloud.format or None, name="cloud",
+                                              limits=self.config.limits)
+            norm = Normalization.of(points)
+            doc["cloud"] = {"points": len(points), "center": list(norm.center), "scale": norm.scale}
+        elif request.cloud.format:
+            raise InvalidArgument("cloud.data is empty (omit the cloud for a retrieval-only session)")
+        self.store.create(session_id, owner, doc)
+        if points is not None:
+            normalised = Normalization(**{k: doc["cloud"][k] for k in ("center", "scale")}).apply(points)
+            self.store.put_blob(session_id, CLOUD_BLOB, formats.export_point_cloud(normalised, "f32"))
+        return records.session_info(session_id, doc)
+
+    def GetSession(self, request, context):
+        return records.session_info(request.session_id, self._owned(request.session_id, context))
+
+    def _sketch_image(self, request, doc: dict) -> tuple[bytes, str]:
+        which = request.WhichOneof("drawing")
+        if which == "sketch":
+            if not request.sketch.data:
+                raise InvalidArgument("sketch.data is empty")
+            formats.load_image(request.sketch.data, name="sketch", limits=self.config.limits)  # validate
+            return request.sketch.data, "sketch"
+        if which == "strokes":
+            polylines, w, h, lw = convert.strokes_from_proto(request.strokes, self.config.limits)
+            return formats.encode_png(strokes_to_image(polylines, w, h, lw)), "strokes"
+        if which == "reuse_contours":
+            it = self._iteration(doc, -1)
+            if not it.get("contours_blob"):
+                raise FailedPrecondition("no contours to reuse: ExtractContours first")
+            return self.store.get_blob(request.session_id, it["contours_blob"]), "contours"
+        raise InvalidArgument("drawing: set sketch, strokes or reuse_contours")
+
+    def SubmitSketch(self, request, context):
+        doc = self._owned(request.session_id, context)
+        if len(doc["iterations"]) >= self.config.max_iterations:
+            check("iterations", len(doc["iterations"]) + 1, self.config.max_iterations)
+        k = request.k or 10
+        check("k", k, self.config.limits.max_k)
+        png, source = self._sketch_image(request, doc)
+        camera = convert.camera_from_proto(request.camera, self.config.limits)
+        t0 = time.perf_counter()
+        resp = self.retrieval.Search(retrieval_pb2.SearchRequest(sketch=common_pb2.Image(data=png), k=k,
+                                                                 category=request.category),
+                                     timeout=self._timeout(context))
+        t1 = time.perf_counter()
+        thumbs = [self._thumbnail(h, context) for h in resp.hits]
+        timings = {"search_s": t1 - t0, "thumbnails_s": time.perf_counter() - t1}
+        blob = f"sketch-{uuid.uuid4().hex[:12]}"
+        self.store.put_blob(request.session_id, blob, png)
+        hits = [records.hit_to_dict(h) for h in resp.hits]
+
+        assigned = {}
+
+        def append(d):  # may run again on a conflict: the last run is the one stored
+            assigned["index"] = index = len(d["iterations"])
+            d["iterations"].append(records.new_iteration(index, camera, hits, blob, request.sketch_seconds,
+                                                         source, timings))
+            d["current"] = index
+            return d
+
+        self._update(request.session_id, context, append)
+        return session_pb2.SubmitSketchResponse(
+            iteration=assigned["index"],
+            hits=[session_pb2.HitWithThumbnail(hit=h, thumbnail=t) for h, t in zip(resp.hits, thumbs, strict=True)])
+
+    def _thumbnail(self, hit, context) -> common_pb2.Image:
+        size = self.config.thumbnail_size
+        cam = hit.view_camera
+        cam.width, cam.height = size, size
+        req = render_pb2.RenderViewsRequest(model=common_pb2.ModelRef(model_id=hit.model_id), cameras=[cam])
+        return self.render.RenderViews(req, timeout=self._timeout(context)).views[0].shaded
+
+    def ChooseModel(self, request, context):
+        doc = self._owned(request.session_id, context)
+        it = self._iteration(doc, request.iteration)
+        if request.hit_index >= len(it["hits"]):
+            raise InvalidArgument(f"hit_index {request.hit_index} is out of range "
+                                  f"(iteration {it['index']} has {len(it['hits'])} hits)")
+        hit = it["hits"][request.hit_index]
+        camera = records.camera_from_dict(it["camera"])
+        cloud = self._cloud(request.session_id) if doc["cloud"] else None
+        out = session_pb2.ChooseModelResponse(iteration=it["index"], model_id=hit["model_id"])
+        t0 = time.perf_counter()
+        timings = {}
+        if cloud is None:  # retrieval-only session: the model stays in model space
+            pose, fitness, rmse, iters = np.eye(4), 0.0, 0.0, 0
+        else:
+            req = align_pb2.AlignRequest(
+                cloud=common_pb2.PointCloud(data=cloud, format="f32"),
+                model=common_pb2.ModelRef(model_id=hit["model_id"]),
+                from_view=align_pb2.ViewCorrespondence(matched_view_direction=convert.vec3_to_proto(hit["direction"]),
+                                                       sketch_camera=convert.camera_to_proto(camera)))
+            resp = self.align.Align(req, timeout=self._timeout(context))
+            pose = convert.matrix_from_proto(resp.pose)
+            fitness, rmse, iters = resp.fitness, resp.inlier_rmse, resp.iterations
+            t1 = time.perf_counter()
+            timings["align_s"] = t1 - t0
+            out.overlay_before.CopyFrom(self._overlay(cloud, hit["model_id"],
+                                                      convert.matrix_from_proto(resp.initial_pose), camera, context))
+            out.overlay_after.CopyFrom(self._overlay(cloud, hit["model_id"], pose, camera, context))
+            timings["overlay_s"] = time.perf_counter() - t1
+        chosen = {"hit_index": int(request.hit_index), "model_id": hit["model_id"], "score": hit["score"],
+                  "pose": pose.ravel().tolist(), "fitness": fitness, "inlier_rmse": rmse, "icp_iterations": iters}
+
+        def record(d):
+            target = d["iterations"][it["index"]]
+            target["chosen"], target["contours_blob"] = chosen, None
+            target["timings"].update(timings)
+            d["current"] = it["index"]
+            return d
+
+        self._update(request.session_id, context, record)
+        out.pose.CopyFrom(convert.matrix_to_proto(pose))
+        out.fitness, out.inlier_rmse = fitness, rmse
+        return out
+
+    def ExtractContours(self, request, context):
+        doc = self._owned(request.session_id, context)
+        it = self._iteration(doc, -1)
+        if not it.get("chosen"):
+            raise FailedPrecondition(f"iteration {it['index']} has no chosen model: ChooseModel first")
+        camera = (convert.camera_from_proto(request.camera, self.config.limits) if request.HasField("camera")
+                  else records.camera_from_dict(it["camera"]))
+        t0 = time.perf_counter()
+        resp = self.render.ExtractContours(render_pb2.ExtractContoursRequest(
+            model=common_pb2.ModelRef(model_id=it["chosen"]["model_id"]),
+            pose=convert.matrix_to_proto(np.asarray(it["chosen"]["pose"]).reshape(4, 4)),
+            camera=convert.camera_to_proto(camera)), timeout=self._timeout(context))
+        blob = f"contours-{uuid.uuid4().hex[:12]}"
+        self.store.put_blob(request.session_id, blob, resp.image.data)
+        elapsed = time.perf_counter() - t0
+
+        def record(d):
+            target = d["iterations"][it["index"]]
+            target["contours_blob"] = blob
+            target["timings"]["contours_s"] = elapsed
+            return d
+
+        self._update(request.session_id, context, record)
+        return session_pb2.SessionContoursResponse(image=resp.image, strokes=resp.strokes)
+
+    def Revert(self, request, context):
+        def revert(d):
+            if not 0 <= request.iteration < len(d["iterations"]):
+                raise NotFound(f"iteration {request.iteration} does not exist (the session has "
+                               f"{len(d['iterations'])})")
+            d["current"] = request.iteration
+            return d
+
+        self._owned(request.session_id, context)
+        return records.session_info(request.session_id, self._update(request.session_id, context, revert))
+
+    def ListIterations(self, request, context):
+        doc = self._owned(request.session_id, context)
+        return session_pb2.ListIterationsResponse(
+            iterations=[records.iteration_to_proto(it) for it in doc["iterations"]], current_iteration=doc["current"])
+
+    def Export(self, request, context):
+        fmt = (request.format or "obj").lower()
+        allowed = self.config.export_formats.split(",")
+        if fmt not in allowed:
+            raise InvalidArgument(f"format must be one of {', '.join(allowed)}, got {request.format!r}")
+        doc = self._owned(request.session_id, context)
+        it = self._iteration(doc, -1)
+        if not it.get("chosen"):
+            raise FailedPrecondition(f"iteration {it['index']} has no chosen model: ChooseModel first")
+        if self.models is None:
+            raise FailedPrecondition("Export needs the model store (set CLOUDSKETCH_SESSION_MODEL_DIR)")
+        model_id = it["chosen"]["model_id"]
+        mesh, model_norm = self.models.load(model_id)
+        transform = np.asarray(it["chosen"]["pose"]).reshape(4, 4)
+        if doc["cloud"]:  # back to the cloud's own coordinates and units
+            norm = Normalization(center=tuple(doc["cloud"]["center"]), scale=doc["cloud"]["scale"])
+            transform = norm.to_original_matrix() @ transform
+        else:  # no cloud: the model in its own file's coordinates
+            transform = model_norm.to_original_matrix()
+        out = mesh.copy()
+        out.apply_transform(transform)
+        return session_pb2.ExportResponse(mesh=common_pb2.Mesh(data=formats.export_mesh(out, fmt), format=fmt),
+                                          model_id=model_id)
+
+    def DeleteSession(self, request, context):
+        self._owned(request.session_id, context)
+        self.store.delete(request.session_id)
+        return session_pb2.DeleteSessionResponse()
+
+
+class SessionService:
+    def __init__(self, config: SessionConfig):
+        self.config = config
+        self.store = make_store(config.redis_url, namespace=config.namespace, ttl_seconds=config.ttl_seconds)
+        models = ModelStore(config.model_dir, limits=config.limits) if config.model_dir else None
+        self.servicer = SessionServicer(config, self.store, models)
+        self.bindings = [ServiceBinding(session_pb2.DESCRIPTOR.services_by_name["Session"].full_name,
+                                        session_pb2_grpc.add_SessionServicer_to_server, self.servicer)]
+        self.interceptors = [AuthInterceptor()]
+
+    def close(self) -> None:
+        self.servicer.close()
+
+
+def load_config(toml_path=None, **overrides) -> SessionConfig:
+    return load(SessionConfig, "session", toml_path, **overrides)

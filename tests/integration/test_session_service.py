@@ -1,0 +1,244 @@
+"""The modelling loop through the session service: real services, real Redis, real meshes."""
+from __future__ import annotations
+
+import concurrent.futures
+import time
+
+import grpc
+import numpy as np
+import pytest
+
+from clients.cli.demo import edit_contours, mean_distance_to_mesh, user_camera
+from clients.cli.simulate import doodle, make_scan
+from clients.cli.stack import run_stack
+from clients.cli.up import stack_overrides
+from clients.session_client import SessionClient
+from cloudsketch.v1 import session_pb2
+from services.core import convert, formats
+from services.core.geometry import Normalization
+from services.core.limits import Limits
+from services.core.model_store import ModelStore
+from services.render.line_drawing import draw
+from services.render.pyrender_renderer import PyrenderRenderer
+from tests.redis_server import RedisServer
+
+from .conftest import assert_health_and_reflection, assert_status
+
+SHARED_REDIS = "redis://127.0.0.1:6379/0"
+TARGET = "Chair/102"
+
+
+def _stack(models_dir, index_dir, redis_url, **session_kw):
+    overrides = stack_overrides(models_dir, index_dir, redis_url)
+    overrides["session"].update(session_kw)
+    return run_stack(("render", "retrieval", "align", "session"), overrides=overrides)
+
+
+@pytest.fixture(scope="module")
+def stack(models_dir, index_dir):
+    ns = f"test-{time.time_ns()}"
+    with _stack(models_dir, index_dir, SHARED_REDIS, namespace=ns, limits=Limits(max_points=100_000)) as s:
+        yield s
+
+
+@pytest.fixture
+def alice(stack):
+    with SessionClient(stack.addresses["session"], "alice-token-123") as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def scene(models_dir):
+    """A sparse partial scan of TARGET and the simulated user's sketch of it."""
+    mesh, _ = ModelStore(models_dir).load(TARGET)
+    scan = make_scan(mesh, n_points=2000, noise=0.01, cap_fraction=0.2, seed=11)
+    camera, pose = user_camera(scan, Normalization.of(scan.points))
+    renderer = PyrenderRenderer()
+    sketch = doodle(draw(renderer, scan.mesh, camera, pose), seed=11)
+    renderer.close()
+    return scan, camera, sketch
+
+
+def _new_session(client, scene):
+    scan, camera, sketch = scene
+    info = client.create(formats.export_point_cloud(scan.points, "ply"), "ply")
+    first = client.submit_sketch(info.session_id, camera, png=formats.encode_png(sketch), k=10, sketch_seconds=4.2)
+    return info, first
+
+
+def _pick(hits, model_id=TARGET) -> int:
+    """The simulated user recognises the target in the thumbnails, else takes the top hit."""
+    ids = [h.hit.model_id for h in hits]
+    return ids.index(model_id) if model_id in ids else 0
+
+
+def test_health_and_reflection(stack, channel_to):
+    assert_health_and_reflection(channel_to(stack.addresses["session"]), "cloudsketch.v1.Session")
+
+
+def test_the_whole_loop(alice, scene):
+    scan, camera, sketch = scene
+    info, first = _new_session(alice, scene)
+    assert info.cloud_points == 2000 and info.current_iteration == -1
+    assert len(first.hits) == 10 and first.iteration == 0
+    assert TARGET in [h.hit.model_id for h in first.hits[:5]]
+    thumb = formats.load_image(first.hits[0].thumbnail.data)
+    assert thumb.shape[:2] == (128, 128)
+
+    chosen = alice.choose(info.session_id, _pick(first.hits))
+    assert chosen.model_id == TARGET and chosen.fitness > 0.8 and chosen.inlier_rmse < 0.05
+    for overlay in (chosen.overlay_before, chosen.overlay_after):
+        assert formats.load_image(overlay.data).shape == (256, 256, 4)
+
+    contours = alice.contours(info.session_id)
+    assert contours.strokes.polylines and all(p.closed for p in contours.strokes.polylines)
+    edited = edit_contours(contours, sketch, seed=3)  # erase some strokes, redraw the user's
+    second = alice.submit_sketch(info.session_id, camera, png=formats.encode_png(edited))
+    assert second.iteration == 1
+    strokes = session_pb2.SubmitSketchRequest().strokes
+    strokes.CopyFrom(contours.strokes)
+    del strokes.polylines[len(strokes.polylines) // 2:]  # the user erased half of them
+    third = alice.submit_sketch(info.session_id, camera, strokes=strokes)
+    alice.choose(info.session_id, _pick(third.hits))
+    alice.contours(info.session_id)
+    fourth = alice.submit_sketch(info.session_id, camera, reuse_contours=True)
+    assert fourth.iteration == 3 and fourth.hits
+
+    assert alice.revert(info.session_id, 0).current_iteration == 0
+    listing = alice.iterations(info.session_id)
+    assert len(listing.iterations) == 4 and listing.current_iteration == 0
+    it0 = listing.iterations[0]
+    assert it0.chosen_model_id == TARGET and it0.sketch_seconds == pytest.approx(4.2)
+    assert it0.chosen_score == pytest.approx(first.hits[_pick(first.hits)].hit.score)
+    assert {"search_s", "align_s"} <= set(it0.timings) and it0.has_contours
+
+    exported = alice.export(info.session_id, "obj")
+    mesh = formats.load_mesh(exported.mesh.data, "obj")
+    size = 2 * Normalization.of(scan.points).scale
+    assert mean_distance_to_mesh(scan.points, mesh) < 0.03 * size  # on the cloud, in its own units
+    for fmt in ("ply", "glb"):
+        assert formats.load_mesh(alice.export(info.session_id, fmt).mesh.data, fmt).faces.shape[0] > 0
+
+
+def test_retrieval_only_session_exports_in_model_space(alice, scene, models_dir):
+    _, camera, sketch = scene
+    info = alice.create()
+    assert info.cloud_points == 0
+    hits = alice.submit_sketch(info.session_id, camera, png=formats.encode_png(sketch)).hits
+    chosen = alice.choose(info.session_id, 0)
+    assert np.allclose(convert.matrix_from_proto(chosen.pose), np.eye(4)) and not chosen.overlay_after.data
+    exported = formats.load_mesh(alice.export(info.session_id, "ply").mesh.data, "ply")
+    original = ModelStore(models_dir).load_raw(hits[0].hit.model_id)
+    assert np.allclose(exported.bounds, original.bounds, atol=1e-6 * np.abs(original.bounds).max())
+
+
+def test_identities_are_isolated(stack, alice, scene):
+    info, _ = _new_session(alice, scene)
+    with SessionClient(stack.addresses["session"], "mallory-token-9") as mallory:
+        calls = [lambda: mallory.info(info.session_id),
+                 lambda: mallory.submit_sketch(info.session_id, scene[1], png=formats.encode_png(scene[2])),
+                 lambda: mallory.choose(info.session_id, 0), lambda: mallory.export(info.session_id),
+                 lambda: mallory.revert(info.session_id, 0), lambda: mallory.delete(info.session_id)]
+        for call in calls:
+            with pytest.raises(grpc.RpcError) as e:
+                call()
+            assert_status(e, grpc.StatusCode.PERMISSION_DENIED, "another identity")
+    assert len(alice.iterations(info.session_id).iterations) == 1  # nothing changed
+    from cloudsketch.v1 import session_pb2_grpc
+    from services.core.client import make_channel
+
+    with make_channel(stack.addresses["session"]) as ch:
+        stub = session_pb2_grpc.SessionStub(ch)
+        with pytest.raises(grpc.RpcError) as e:
+            stub.GetSession(session_pb2.GetSessionRequest(session_id=info.session_id), timeout=5)
+        assert_status(e, grpc.StatusCode.UNAUTHENTICATED, "bearer token")
+        with pytest.raises(grpc.RpcError) as e:
+            stub.GetSession(session_pb2.GetSessionRequest(session_id=info.session_id), timeout=5,
+                            metadata=(("authorization", "Basic abc"),))
+        assert_status(e, grpc.StatusCode.UNAUTHENTICATED, "Bearer")
+
+
+def test_concurrent_calls_lose_no_iteration(alice, scene):
+    info, first = _new_session(alice, scene)
+    png = formats.encode_png(scene[2])
+
+    def call(i):
+        for _ in range(5):  # ABORTED means "retry", as the status says
+            try:
+                if i % 2:
+                    return alice.choose(info.session_id, i % len(first.hits), iteration=0).iteration
+                return alice.submit_sketch(info.session_id, scene[1], png=png, k=3).iteration
+            except grpc.RpcError as exc:
+                if exc.code() != grpc.StatusCode.ABORTED:
+                    raise
+        raise AssertionError("still aborted after 5 tries")
+
+    with concurrent.futures.ThreadPoolExecutor(20) as pool:
+        results = list(pool.map(call, range(20)))
+    listing = alice.iterations(info.session_id)
+    assert len(listing.iterations) == 11  # the first + 10 concurrent sketches
+    submitted = sorted(r for i, r in enumerate(results) if i % 2 == 0)
+    assert submitted == list(range(1, 11))  # each got its own iteration
+    assert listing.iterations[0].chosen_model_id  # a ChooseModel landed on iteration 0
+
+
+def test_bad_input(alice, scene, stack):
+    info, first = _new_session(alice, scene)
+    cases = [
+        (lambda: alice.create(b"\x00" * 30, "f32"), grpc.StatusCode.INVALID_ARGUMENT, "cloud"),
+        (lambda: alice.create(formats.export_point_cloud(np.random.rand(100_001, 3), "f32"), "f32"),
+         grpc.StatusCode.RESOURCE_EXHAUSTED, "100000"),
+        (lambda: alice.info("0" * 32), grpc.StatusCode.NOT_FOUND, "0" * 32),
+        (lambda: alice.choose(info.session_id, 99), grpc.StatusCode.INVALID_ARGUMENT, "hit_index"),
+        (lambda: alice.choose(info.session_id, 0, iteration=7), grpc.StatusCode.NOT_FOUND, "iteration 7"),
+        (lambda: alice.contours(info.session_id), grpc.StatusCode.FAILED_PRECONDITION, "ChooseModel"),
+        (lambda: alice.export(info.session_id, "stl"), grpc.StatusCode.INVALID_ARGUMENT, "format"),
+        (lambda: alice.revert(info.session_id, 5), grpc.StatusCode.NOT_FOUND, "iteration 5"),
+        (lambda: alice.submit_sketch(info.session_id, scene[1], png=b"not an image"),
+         grpc.StatusCode.INVALID_ARGUMENT, "sketch"),
+        (lambda: alice.submit_sketch(info.session_id, scene[1], png=formats.encode_png(scene[2]), k=101),
+         grpc.StatusCode.RESOURCE_EXHAUSTED, "k"),
+        (lambda: alice.submit_sketch(info.session_id, scene[1], reuse_contours=True),
+         grpc.StatusCode.FAILED_PRECONDITION, "ExtractContours"),
+    ]
+    for call, code, fragment in cases:
+        with pytest.raises(grpc.RpcError) as e:
+            call()
+        assert_status(e, code, fragment)
+    assert len(alice.iterations(info.session_id).iterations) == 1  # nothing stored was lost
+    alice.delete(info.session_id)
+    with pytest.raises(grpc.RpcError) as e:
+        alice.info(info.session_id)
+    assert_status(e, grpc.StatusCode.NOT_FOUND)
+
+
+def test_session_expires_after_its_ttl(models_dir, index_dir, scene):
+    ns = f"ttl-{time.time_ns()}"
+    with _stack(models_dir, index_dir, SHARED_REDIS, namespace=ns, ttl_seconds=1) as s, \
+            SessionClient(s.addresses["session"], "alice-token-123") as client:
+        info = client.create(formats.export_point_cloud(scene[0].points, "f32"), "f32")
+        assert client.info(info.session_id).session_id == info.session_id
+        time.sleep(2.0)
+        with pytest.raises(grpc.RpcError) as e:
+            client.info(info.session_id)
+        assert_status(e, grpc.StatusCode.NOT_FOUND)
+
+
+def test_redis_down_then_back(models_dir, index_dir, scene):
+    with RedisServer() as redis_server, _stack(models_dir, index_dir, redis_server.url) as s, \
+            SessionClient(s.addresses["session"], "alice-token-123", timeout=30) as client:
+        info, first = _new_session(client, scene)
+        client.choose(info.session_id, 0)
+        redis_server.stop()
+        for call in (lambda: client.info(info.session_id),
+                     lambda: client.submit_sketch(info.session_id, scene[1], png=formats.encode_png(scene[2])),
+                     lambda: client.create()):
+            with pytest.raises(grpc.RpcError) as e:
+                call()
+            assert_status(e, grpc.StatusCode.UNAVAILABLE, "unavailable")
+        redis_server.start()
+        listing = client.iterations(info.session_id)  # nothing stored was lost
+        assert len(listing.iterations) == 1 and listing.iterations[0].chosen_model_id
+        again = client.submit_sketch(info.session_id, scene[1], png=formats.encode_png(scene[2]))
+        assert again.iteration == 1  # and the session goes on
+

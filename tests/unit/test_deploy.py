@@ -1,0 +1,546 @@
+"""docker-compose.yml and deploy/ checked against the services' config, since Docker cannot run here.
+
+Every CLOUDSKETCH_* variable in the compose file must be one that services.core.config reads for
+that service's section, with a value it accepts; the ports the services listen on must be the
+ones their health checks probe and the other services' *_ADDRESS variables name; the Dockerfile
+must install what scripts/setup_system.sh and the Makefile install. deploy/healthcheck.py and
+deploy/init-index.sh run for real against a live service and a temporary model store.
+"""
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import os
+import re
+import shlex
+import socket
+import subprocess
+import sys
+import typing
+from concurrent import futures
+from pathlib import Path, PurePosixPath
+from urllib.parse import urlparse
+
+import grpc
+import pytest
+
+from services.core.config import ENV_PREFIX, ServiceConfig, load_section
+
+ROOT = Path(__file__).resolve().parents[2]
+COMPOSE = ROOT / "docker-compose.yml"
+DOCKERFILE = ROOT / "deploy" / "Dockerfile"
+HEALTHCHECK = ROOT / "deploy" / "healthcheck.py"
+INIT_INDEX = ROOT / "deploy" / "init-index.sh"
+
+GRPC_SERVICES = ("render", "retrieval", "align", "session")
+# compose service -> the config sections its process reads (the index job runs `cloudsketch index
+# build`, which reads the retrieval and the render section)
+SECTIONS = {"render": ("render",), "retrieval": ("retrieval",), "align": ("align",),
+            "session": ("session",), "index": ("retrieval", "render")}
+ONE_SHOT = {"index"}
+MODELS_VOLUME, INDEX_VOLUME = "models", "index"
+# which services may write to which volume (retrieval's AddModels writes models and the index)
+WRITERS = {MODELS_VOLUME: {"retrieval", "index"}, INDEX_VOLUME: {"retrieval", "index"}}
+
+
+# --- reading the files --------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def compose() -> dict:
+    yaml = pytest.importorskip("yaml", reason="PyYAML is in the dev extra: pip install -e '.[dev]'")
+    return yaml.safe_load(COMPOSE.read_text())
+
+
+@pytest.fixture(scope="module")
+def services(compose) -> dict:
+    return compose["services"]
+
+
+def environment(svc: dict) -> dict[str, str]:
+    env = svc.get("environment") or {}
+    if isinstance(env, list):
+        env = dict(item.split("=", 1) for item in env)
+    return {k: "" if v is None else str(v) for k, v in env.items()}
+
+
+def config_class(section: str):
+    """The ServiceConfig subclass of services/<section>/config.py, or None while it does not exist."""
+    module_name = f"services.{section}.config"
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name in (module_name, f"services.{section}"):
+            return None
+        raise
+    classes = [c for c in vars(module).values() if isinstance(c, type) and issubclass(c, ServiceConfig)
+               and dataclasses.is_dataclass(c) and c.__module__ == module_name]
+    assert len(classes) == 1, f"{module_name}: expected one ServiceConfig subclass, found {classes}"
+    return classes[0]
+
+
+def require_config(section: str):
+    cls = config_class(section)
+    if cls is None:
+        pytest.skip(f"services/{section}/config.py does not exist yet; its compose settings are checked once it does")
+    return cls
+
+
+def env_names(cls, section: str) -> set[str]:
+    """Every variable services.core.config.load_section reads for `cls` in `section`."""
+    hints = typing.get_type_hints(cls)
+    names = set()
+    for f in dataclasses.fields(cls):
+        if dataclasses.is_dataclass(hints[f.name]):
+            names |= env_names(hints[f.name], f.name)
+        else:
+            names.add(f"{ENV_PREFIX}{section}_{f.name}".upper())
+            names |= set(f.metadata.get("env", ()))
+    return names
+
+
+def service_config(services: dict, name: str):
+    """The config the service's process would load from its compose environment."""
+    return load_section(require_config(name), name, env=environment(services[name]))
+
+
+def listen_port(services: dict, name: str) -> int:
+    return service_config(services, name).port
+
+
+def split_address(value: str) -> tuple[str, int]:
+    host, _, port = value.rpartition(":")
+    assert host and port.isdigit(), f"{value!r} is not HOST:PORT"
+    return host, int(port)
+
+
+def as_list(command) -> list[str]:
+    return shlex.split(command) if isinstance(command, str) else [str(c) for c in command]
+
+
+def mounts(svc: dict) -> dict[str, tuple[str, bool]]:
+    """Named volume -> (mount target, read-only) for a service's volumes."""
+    out = {}
+    for v in svc.get("volumes") or []:
+        if isinstance(v, dict):
+            source, target, ro = v.get("source"), v["target"], bool(v.get("read_only"))
+        else:
+            parts = v.split(":")
+            source, target = parts[0], parts[1]
+            ro = len(parts) > 2 and "ro" in parts[2].split(",")
+        if source and not source.startswith((".", "/", "~")):
+            out[source] = (target, ro)
+    return out
+
+
+def address_variables(services: dict):
+    """(service, variable, value) for every *_ADDRESS variable in the compose file."""
+    for name, svc in services.items():
+        for key, value in environment(svc).items():
+            if key.startswith(ENV_PREFIX) and key.endswith("_ADDRESS"):
+                yield name, key, value
+
+
+def dockerfile_instructions() -> list[tuple[str, str]]:
+    """(INSTRUCTION, arguments) with continuation lines joined and comments dropped."""
+    out, pending = [], ""
+    for line in DOCKERFILE.read_text().splitlines():
+        if not pending and (not line.strip() or line.lstrip().startswith("#")):
+            continue
+        if line.rstrip().endswith("\\"):
+            pending += line.rstrip()[:-1] + " "
+            continue
+        full = (pending + line).strip()
+        pending = ""
+        word, _, rest = full.partition(" ")
+        out.append((word.upper(), rest.strip()))
+    return out
+
+
+# --- the compose file -----------------------------------------------------------------------------
+def test_every_service_is_there(services):
+    assert set(GRPC_SERVICES) | {"redis"} <= set(services)
+    assert set(services) <= set(GRPC_SERVICES) | {"redis"} | ONE_SHOT, "a service this test does not know"
+
+
+@pytest.mark.parametrize("name", GRPC_SERVICES)
+def test_service_runs_its_cli_command_from_the_image(services, name):
+    from clients.cli.services import SERVICES
+
+    require_config(name)
+    svc = services[name]
+    assert as_list(svc["command"]) == ["serve", name]
+    assert name in SERVICES, f"`cloudsketch serve {name}` does not exist (clients/cli/services.py)"
+    image = services["session"]["image"]
+    assert svc["image"] == image, "one image for all services"
+    build = svc["build"]
+    assert (ROOT / build["context"] / build["dockerfile"]).resolve() == DOCKERFILE
+    entrypoint = [i for i in dockerfile_instructions() if i[0] == "ENTRYPOINT"]
+    assert entrypoint and "cloudsketch" in entrypoint[-1][1]
+
+
+@pytest.mark.parametrize("name", [*GRPC_SERVICES, *ONE_SHOT])
+def test_every_variable_is_a_config_field_with_a_valid_value(services, name):
+    env = environment(services[name])
+    known = {f"{ENV_PREFIX}CONFIG"}
+    for section in SECTIONS[name]:
+        cls = require_config(section)
+        known |= env_names(cls, section)
+        load_section(cls, section, env=env)  # raises ValueError naming a variable it cannot read
+    unknown = sorted(k for k in env if k.startswith(ENV_PREFIX) and k not in known)
+    assert not unknown, f"{name}: no config field reads {unknown}"
+
+
+@pytest.mark.parametrize("name", GRPC_SERVICES)
+def test_services_listen_on_all_interfaces_with_their_stores(services, name):
+    cfg = service_config(services, name)
+    assert cfg.host == "0.0.0.0", f"{name} would listen on {cfg.host}: unreachable from other containers"
+    assert cfg.model_dir is not None, f"{name}: no model store ({ENV_PREFIX}{name.upper()}_MODEL_DIR)"
+    if name == "retrieval":
+        assert cfg.index_dir is not None
+
+
+@pytest.mark.parametrize("name", GRPC_SERVICES)
+def test_health_check_probes_the_port_the_service_listens_on(services, name):
+    test = as_list(services[name]["healthcheck"]["test"])
+    assert test[0] in ("CMD", "CMD-SHELL")
+    assert "/app/deploy/healthcheck.py" in test
+    targets = [a for a in test if re.fullmatch(r"[\w.-]+:\d+", a)]
+    assert len(targets) == 1, f"{name}: expected one HOST:PORT in {test}"
+    host, port = split_address(targets[0])
+    assert host in ("127.0.0.1", "localhost")
+    assert port == listen_port(services, name)
+
+
+def test_addresses_point_at_the_ports_services_listen_on(services):
+    found = list(address_variables(services))
+    assert {(s, k) for s, k, _ in found} >= {
+        ("retrieval", "CLOUDSKETCH_RETRIEVAL_RENDER_ADDRESS"), ("session", "CLOUDSKETCH_SESSION_RENDER_ADDRESS"),
+        ("session", "CLOUDSKETCH_SESSION_RETRIEVAL_ADDRESS"), ("session", "CLOUDSKETCH_SESSION_ALIGN_ADDRESS")}
+    for name, key, value in found:
+        host, port = split_address(value)
+        target = key.removesuffix("_ADDRESS").rsplit("_", 1)[-1].lower()  # ..._RENDER_ADDRESS -> render
+        assert host == target, f"{name} {key}={value}: expected the compose service {target!r}"
+        assert port == listen_port(services, target), f"{name} {key}={value}: {target} listens elsewhere"
+
+
+def test_session_reaches_redis(services):
+    url = urlparse(environment(services["session"])["CLOUDSKETCH_REDIS_URL"])
+    assert url.scheme == "redis" and url.hostname == "redis" and (url.port or 6379) == 6379
+    if config_class("session") is not None:
+        assert service_config(services, "session").redis_url == url.geturl()
+
+
+def test_redis_keeps_an_append_only_file_on_a_volume(services, compose):
+    redis = services["redis"]
+    assert redis["image"].split(":")[0] == "redis" and redis["image"].split(":")[1].startswith("7")
+    command = as_list(redis["command"])
+    assert "--appendonly" in command and command[command.index("--appendonly") + 1] == "yes"
+    volume, (target, read_only) = next(iter(mounts(redis).items()))
+    assert target == "/data" and not read_only and volume in compose["volumes"]
+
+
+def test_every_long_running_service_has_a_health_check(services):
+    for name, svc in services.items():
+        if name in ONE_SHOT:
+            continue
+        check = svc.get("healthcheck")
+        assert check and not check.get("disable") and check.get("test"), f"{name} has no health check"
+
+
+def test_only_session_publishes_a_port(services):
+    published = {name for name, svc in services.items() if svc.get("ports")}
+    assert published == {"session"}
+    ports = services["session"]["ports"]
+    assert len(ports) == 1
+    container_port = int(str(ports[0]).split(":")[-1].split("/")[0])
+    assert container_port == listen_port(services, "session")
+
+
+def test_depends_on_waits_for_what_a_service_calls(services):
+    def needs(name: str) -> dict[str, str]:
+        deps = services[name].get("depends_on") or {}
+        return {d: "service_started" for d in deps} if isinstance(deps, list) else {
+            d: spec.get("condition", "service_started") for d, spec in deps.items()}
+
+    for name, key, value in address_variables(services):
+        target = split_address(value)[0]
+        assert needs(name).get(target) == "service_healthy", f"{name} calls {target} ({key}) before it is healthy"
+    assert needs("session").get("redis") == "service_healthy"
+    assert needs("retrieval").get("index") == "service_completed_successfully"
+    for name in services:
+        for dep, condition in needs(name).items():
+            assert dep in services, f"{name} depends on an unknown service {dep}"
+            if condition == "service_healthy":
+                assert services[dep].get("healthcheck", {}).get("test"), f"{dep} has no health check to wait for"
+
+    def visit(name, path):  # compose refuses cycles; so does this test
+        assert name not in path, f"dependency cycle {' -> '.join([*path, name])}"
+        for dep in needs(name):
+            visit(dep, [*path, name])
+
+    for name in services:
+        visit(name, [])
+
+
+def test_volumes_declared_and_mounted_as_each_service_needs(services, compose):
+    declared = set(compose.get("volumes") or {})
+    assert {MODELS_VOLUME, INDEX_VOLUME} <= declared
+    for name, svc in services.items():
+        for volume, (_, read_only) in mounts(svc).items():
+            assert volume in declared, f"{name} mounts the undeclared volume {volume}"
+            if volume in WRITERS:
+                assert read_only == (name not in WRITERS[volume]), \
+                    f"{name} mounts {volume} {'read-only' if read_only else 'read-write'}"
+    for name in [*GRPC_SERVICES, *ONE_SHOT]:
+        svc_mounts = mounts(services[name])
+        env = environment(services[name])
+        assert MODELS_VOLUME in svc_mounts, f"{name} has no model store"
+        for key, value in env.items():
+            if key.endswith("_MODEL_DIR"):
+                assert value == svc_mounts[MODELS_VOLUME][0], f"{name} {key}={value} is not the models volume"
+            if key.endswith("_INDEX_DIR"):
+                # The index is saved to a temporary sibling and renamed into place: that sibling must
+                # be on the volume too, so the index is a directory inside the mount, not the mount.
+                mount = PurePosixPath(svc_mounts[INDEX_VOLUME][0])
+                assert mount in PurePosixPath(value).parents, f"{name} {key}={value} is not inside {mount}"
+    index_dirs = {environment(services[n])["CLOUDSKETCH_RETRIEVAL_INDEX_DIR"] for n in ("retrieval", "index")}
+    assert len(index_dirs) == 1, f"the index job and retrieval disagree on the index: {index_dirs}"
+
+
+def test_render_platform_is_a_known_one(services):
+    from services.render.pyrender_renderer import PLATFORMS
+
+    for name in ("render", "index"):
+        assert environment(services[name])["CLOUDSKETCH_RENDER_PLATFORM"] in PLATFORMS
+
+
+def test_the_index_job_runs_the_init_script_in_the_image(services):
+    job = services["index"]
+    assert as_list(job["entrypoint"]) == ["/app/deploy/init-index.sh"]
+    assert job["image"] == services["retrieval"]["image"]
+    assert str(job.get("restart", "no")) in ("no", "False", "false")
+    assert os.access(INIT_INDEX, os.X_OK)
+
+
+# --- the Dockerfile -----------------------------------------------------------------------------
+def test_dockerfile_base_and_system_packages():
+    instructions = dockerfile_instructions()
+    assert re.fullmatch(r"python:3\.11-slim(-\w+)?", [a for i, a in instructions if i == "FROM"][0])
+    script = (ROOT / "scripts" / "setup_system.sh").read_text()
+    wanted = set(re.search(r"PKGS=\(([^)]*)\)", script).group(1).split()) - {"redis-server"}  # tests only
+    assert wanted, "no packages found in scripts/setup_system.sh"
+    installed = set()
+    for instruction, args in instructions:
+        if instruction == "RUN" and "apt-get install" in args:
+            installed |= set(args.split())
+    assert wanted <= installed, f"Dockerfile does not apt-get install {sorted(wanted - installed)}"
+
+
+def test_dockerfile_installs_with_constraints_and_pyrender_as_the_makefile_does():
+    runs = [a for i, a in dockerfile_instructions() if i == "RUN"]
+    pip = [cmd.strip() for run in runs for cmd in run.split("&&") if "pip install" in cmd]
+    assert pip and all("-c constraints.txt" in cmd for cmd in pip), f"a pip install without constraints: {pip}"
+    makefile = (ROOT / "Makefile").read_text()
+    pyrender = re.search(r"--no-deps (pyrender==\S+)", makefile).group(1)
+    assert any("--no-deps" in cmd and pyrender in cmd.split() for cmd in pip), f"no `pip install --no-deps {pyrender}`"
+    assert any(cmd.split()[-1] == "." for cmd in pip), "the project itself is not installed"
+
+
+def test_dockerfile_copies_what_exists_and_what_compose_runs():
+    copied: dict[str, str] = {}
+    for instruction, args in dockerfile_instructions():
+        if instruction != "COPY":
+            continue
+        *sources, dest = [a for a in args.split() if not a.startswith("--")]
+        for src in sources:
+            assert (ROOT / src).exists(), f"COPY {src}: no such file in the repository"
+            target = PurePosixPath("/app") / dest if not dest.startswith("/") else PurePosixPath(dest)
+            if dest.endswith("/") or len(sources) > 1:
+                target = target / PurePosixPath(src).name
+            copied[str(target)] = src
+    assert copied.get("/app/deploy/healthcheck.py") == "deploy/healthcheck.py"
+    assert copied.get("/app/deploy/init-index.sh") == "deploy/init-index.sh"
+    assert "constraints.txt" in copied.values() and "pyproject.toml" in copied.values()
+    ignore = (ROOT / "deploy" / "Dockerfile.dockerignore").read_text().split()
+    assert ".venv" in ignore and ".git" in ignore
+
+
+# --- deploy/healthcheck.py against real servers ---------------------------------------------------
+def probe(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(HEALTHCHECK), *args], capture_output=True, text=True, timeout=60)
+
+
+def test_healthcheck_passes_against_a_live_align_service():
+    from services.align.server import AlignService, load_config
+    from services.core.server import serve
+
+    service = AlignService(load_config(port=0))
+    try:
+        with serve(service.bindings, service.config) as (_, port):
+            address = f"127.0.0.1:{port}"
+            ok = probe(address)
+            assert ok.returncode == 0, ok.stderr
+            assert "SERVING" in ok.stdout
+            assert probe(address, "--service", "cloudsketch.v1.Align").returncode == 0
+            unknown = probe(address, "--service", "cloudsketch.v1.NoSuchService")
+            assert unknown.returncode == 1 and "NOT_FOUND" in unknown.stderr
+    finally:
+        service.close()
+
+
+def test_healthcheck_fails_against_a_closed_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # closed when the block ends: nothing listens there
+    result = probe(f"127.0.0.1:{port}", "--timeout", "2")
+    assert result.returncode == 1
+    assert "UNAVAILABLE" in result.stderr or "DEADLINE_EXCEEDED" in result.stderr
+
+
+def test_healthcheck_fails_when_the_server_is_not_serving():
+    from grpc_health.v1 import health, health_pb2, health_pb2_grpc
+
+    server = grpc.server(futures.ThreadPoolExecutor(max_workers=2))
+    servicer = health.HealthServicer()
+    health_pb2_grpc.add_HealthServicer_to_server(servicer, server)
+    port = server.add_insecure_port("127.0.0.1:0")
+    server.start()
+    try:
+        servicer.set("", health_pb2.HealthCheckResponse.NOT_SERVING)
+        result = probe(f"127.0.0.1:{port}")
+        assert result.returncode == 1 and "NOT_SERVING" in result.stderr
+    finally:
+        server.stop(0)
+
+
+# --- deploy/init-index.sh with the index job's own environment ------------------------------------
+def init_index_env(services, tmp_path, **extra) -> dict[str, str]:
+    """The index job's compose environment, its volumes mapped to folders under tmp_path."""
+    job = services["index"]
+    volume_dirs = {target: tmp_path / volume for volume, (target, _) in mounts(job).items()}
+    env = {k: v for k, v in os.environ.items() if not k.startswith(ENV_PREFIX)}
+    for key, value in environment(job).items():
+        for target, local in volume_dirs.items():
+            if value == target or value.startswith(target + "/"):
+                value = str(local) + value[len(target):]
+        env[key] = value
+    env.update(extra)
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"  # python, cloudsketch
+    for local in volume_dirs.values():
+        local.mkdir(exist_ok=True)
+    return env
+
+
+def run_init_index(env: dict[str, str]) -> subprocess.CompletedProcess:
+    return subprocess.run([str(INIT_INDEX)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+
+
+def test_init_index_skips_an_existing_index(services, tmp_path):
+    # SEED_DEMO_MODELS=0: should it not skip, it fails at once instead of building for minutes.
+    env = init_index_env(services, tmp_path, SEED_DEMO_MODELS="0")
+    index = Path(env["CLOUDSKETCH_RETRIEVAL_INDEX_DIR"])
+    index.mkdir(parents=True)
+    (index / "manifest.json").write_text("{}")
+    result = run_init_index(env)
+    assert result.returncode == 0, result.stderr
+    assert "built already" in result.stdout
+
+
+def test_init_index_without_models_or_seeding_fails_clearly(services, tmp_path):
+    env = init_index_env(services, tmp_path, SEED_DEMO_MODELS="0")
+    result = run_init_index(env)
+    assert result.returncode == 1
+    assert "no models in" in result.stderr
+    assert not Path(env["CLOUDSKETCH_RETRIEVAL_INDEX_DIR"]).exists()
+
+
+@pytest.mark.slow
+def test_init_index_seeds_and_builds_an_index_retrieval_can_load(services, tmp_path):
+    from services.retrieval.index import SketchIndex
+
+    small = {"SEED_DEMO_VARIANTS": "1", "CLOUDSKETCH_RETRIEVAL_VIEW_SET": "fibonacci-6",
+             "CLOUDSKETCH_RETRIEVAL_VOCAB_SIZE": "16"}
+    env = init_index_env(services, tmp_path, **small)
+    result = run_init_index(env)
+    assert result.returncode == 0, result.stdout + result.stderr
+    index = SketchIndex.load(env["CLOUDSKETCH_RETRIEVAL_INDEX_DIR"])
+    model_files = [p for p in Path(env["CLOUDSKETCH_RETRIEVAL_MODEL_DIR"]).glob("*/*") if not p.name.startswith(".")]
+    assert index.model_count == len(model_files) >= 5
+    again = run_init_index(env)
+    assert again.returncode == 0 and "built already" in again.stdout
+
+
+# --- deploy/k8s: the same services, settings and ports as the compose file ---------------------------
+K8S = ROOT / "deploy" / "k8s"
+
+
+@pytest.fixture(scope="module")
+def k8s() -> dict[tuple[str, str], dict]:
+    yaml = pytest.importorskip("yaml", reason="PyYAML is in the dev extra: pip install -e '.[dev]'")
+    docs = {}
+    for path in sorted(K8S.glob("*.yaml")):
+        for doc in yaml.safe_load_all(path.read_text()):
+            if doc:
+                key = (doc["kind"], doc["metadata"]["name"] if "metadata" in doc else path.name)
+                assert key not in docs, f"{key} defined twice"
+                docs[key] = doc
+    return docs
+
+
+def pod_spec(k8s, kind: str, name: str) -> dict:
+    return k8s[(kind, name)]["spec"]["template"]["spec"]
+
+
+def test_kustomization_lists_every_manifest(k8s):
+    listed = set(k8s[("Kustomization", "kustomization.yaml")]["resources"])
+    assert listed == {p.name for p in K8S.glob("*.yaml")} - {"kustomization.yaml"}
+
+
+@pytest.mark.parametrize("name", [*GRPC_SERVICES, *ONE_SHOT])
+def test_k8s_settings_are_the_compose_ones(k8s, services, name):
+    kind = "Job" if name in ONE_SHOT else "Deployment"
+    container = pod_spec(k8s, kind, f"cloudsketch-{name}" if name in ONE_SHOT else name)["containers"][0]
+    env = {e["name"]: str(e["value"]) for e in container.get("env", [])}
+    assert env == environment(services[name])
+    if name in ONE_SHOT:
+        assert container["command"] == as_list(services[name]["entrypoint"])
+    else:
+        assert container["args"] == as_list(services[name]["command"])
+
+
+@pytest.mark.parametrize("name", GRPC_SERVICES)
+def test_k8s_probes_and_service_use_the_listening_port(k8s, services, name):
+    port = listen_port(services, name)
+    container = pod_spec(k8s, "Deployment", name)["containers"][0]
+    named = {p["name"]: p["containerPort"] for p in container["ports"]}
+    assert list(named.values()) == [port]
+    for probe_kind in ("startupProbe", "readinessProbe", "livenessProbe"):
+        assert container[probe_kind]["grpc"]["port"] == port, f"{name} {probe_kind}"
+    (svc_port,) = k8s[("Service", name)]["spec"]["ports"]
+    assert svc_port["port"] == port
+    assert named.get(svc_port["targetPort"], svc_port["targetPort"]) == port
+    selector = k8s[("Service", name)]["spec"]["selector"]
+    labels = k8s[("Deployment", name)]["spec"]["template"]["metadata"]["labels"]
+    assert selector.items() <= labels.items()
+
+
+def test_k8s_addresses_name_services_and_their_ports(k8s, services):
+    for _, key, value in address_variables(services):
+        host, port = split_address(value)
+        assert [p["port"] for p in k8s[("Service", host)]["spec"]["ports"]] == [port], key
+    redis = urlparse(environment(services["session"])["CLOUDSKETCH_REDIS_URL"])
+    assert [p["port"] for p in k8s[("Service", redis.hostname)]["spec"]["ports"]] == [redis.port or 6379]
+    assert as_list(pod_spec(k8s, "StatefulSet", "redis")["containers"][0]["args"]) == \
+        as_list(services["redis"]["command"])
+
+
+@pytest.mark.parametrize("name", [*GRPC_SERVICES, *ONE_SHOT])
+def test_k8s_volumes_match_the_compose_mounts(k8s, services, name):
+    kind, obj = ("Job", f"cloudsketch-{name}") if name in ONE_SHOT else ("Deployment", name)
+    spec = pod_spec(k8s, kind, obj)
+    claims = {v["name"]: v["persistentVolumeClaim"]["claimName"] for v in spec["volumes"]}
+    for claim in claims.values():
+        assert ("PersistentVolumeClaim", claim) in k8s, f"{name}: no claim {claim}"
+    got = {claims[m["name"]]: (m["mountPath"], bool(m.get("readOnly")))
+           for m in spec["containers"][0]["volumeMounts"]}
+    want = {f"cloudsketch-{volume}": mount for volume, mount in mounts(services[name]).items()}
+    assert got == want
