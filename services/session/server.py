@@ -25,7 +25,7 @@ from services.core import convert, formats
 from services.core.camera import Camera
 from services.core.client import downstream_timeout, make_channel
 from services.core.config import load
-from services.core.errors import FailedPrecondition, InvalidArgument, NotFound, PermissionDenied
+from services.core.errors import FailedPrecondition, InvalidArgument, NotFound
 from services.core.geometry import Normalization
 from services.core.limits import check
 from services.core.model_store import ModelStore
@@ -61,22 +61,11 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
     def _owned(self, session_id: str, context) -> dict:
         if not session_id:
             raise InvalidArgument("session_id is empty")
-        doc = self.store.get(session_id)
-        if doc["owner"] != identity_of(context):
-            raise PermissionDenied(f"session {session_id} belongs to another identity")
-        return doc
+        return self.store.get(session_id, owner=identity_of(context))
 
     def _update(self, session_id: str, context, fn) -> dict:
-        identity = identity_of(context)
-
-        def guarded(doc):
-            if doc["owner"] != identity:
-                raise PermissionDenied(f"session {session_id} belongs to another identity")
-            doc = fn(doc)
-            doc["updated"] = time.time()
-            return doc
-
-        return self.store.update(session_id, guarded)
+        """Atomic read-modify-write; fn may run again on a conflict, so it only edits the doc."""
+        return self.store.update(session_id, fn, owner=identity_of(context))
 
     @staticmethod
     def _iteration(doc: dict, index: int) -> dict:
@@ -100,8 +89,7 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
     # --- the loop -------------------------------------------------------------------------------
     def CreateSession(self, request, context):
         owner = identity_of(context)
-        doc = {"owner": owner, "created": time.time(), "updated": time.time(), "cloud": None,
-               "iterations": [], "current": -1, "ttl_seconds": self.config.ttl_seconds}
+        doc = {"cloud": None, "iterations": [], "current": -1, "ttl_seconds": self.config.ttl_seconds}
         session_id = uuid.uuid4().hex
         points = None
         if request.cloud.data:
@@ -111,7 +99,7 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
             doc["cloud"] = {"points": len(points), "center": list(norm.center), "scale": norm.scale}
         elif request.cloud.format:
             raise InvalidArgument("cloud.data is empty (omit the cloud for a retrieval-only session)")
-        self.store.create(session_id, owner, doc)
+        doc = self.store.create(session_id, owner, doc)
         if points is not None:
             normalised = Normalization(**{k: doc["cloud"][k] for k in ("center", "scale")}).apply(points)
             self.store.put_blob(session_id, CLOUD_BLOB, formats.export_point_cloud(normalised, "f32"))

@@ -17,7 +17,7 @@ import zlib
 from collections.abc import Callable
 
 import redis
-from redis.backoff import ExponentialWithJitterBackoff
+from redis.backoff import EqualJitterBackoff
 from redis.exceptions import WatchError
 from redis.retry import Retry
 
@@ -75,7 +75,7 @@ class RedisStateStore(StateStore):
         # redis-py's default retries 10 times with up to 1 s backoff, timeouts included: a hung Redis
         # would block a call for tens of seconds. Retry only a dropped connection, once and quickly:
         # a timeout is reported after socket_timeout, not after several of them.
-        retry = Retry(ExponentialWithJitterBackoff(base=0.02, cap=0.2), connection_retries,
+        retry = Retry(EqualJitterBackoff(base=0.02, cap=0.2), connection_retries,
                       supported_errors=(redis.ConnectionError,))
         self._redis = redis.Redis.from_url(
             url, socket_timeout=socket_timeout,
