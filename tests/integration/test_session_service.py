@@ -30,7 +30,7 @@ TARGET = "Chair/102"
 
 def _stack(models_dir, index_dir, redis_url, **session_kw):
     overrides = stack_overrides(models_dir, index_dir, redis_url)
-    overrides["session"].update(session_kw)
+    overrides["session"].update({"ttl_seconds": 600, **session_kw})  # the shared Redis forgets test sessions
     return run_stack(("render", "retrieval", "align", "session"), overrides=overrides)
 
 
@@ -242,3 +242,25 @@ def test_redis_down_then_back(models_dir, index_dir, scene):
         again = client.submit_sketch(info.session_id, scene[1], png=formats.encode_png(scene[2]))
         assert again.iteration == 1  # and the session goes on
 
+
+
+def test_conflicts_beyond_the_retry_bound_are_aborted():
+    """A store whose every write loses its race (a fault injected on purpose) gives ABORTED."""
+    from services.session.server import SessionService, load_config
+    from services.session.store import CONFLICT
+    from services.session.store_memory import MemoryStateStore
+
+    from .conftest import running
+
+    class AlwaysRacing(MemoryStateStore):
+        def _try_write(self, session_id, transform, blob):
+            return CONFLICT
+
+    service = SessionService(load_config(port=0))
+    service.servicer.store = AlwaysRacing(max_update_attempts=3)
+    with running(service) as address, SessionClient(address, "alice-token-123") as client:
+        info = client.create()  # create does not race
+        with pytest.raises(grpc.RpcError) as e:
+            client.revert(info.session_id, 0)
+        assert_status(e, grpc.StatusCode.ABORTED, "concurrent updates", "retry")
+        assert client.info(info.session_id).current_iteration == -1  # nothing half-written

@@ -1,0 +1,399 @@
+"""Retrieval accuracy of a sketch index with the SHREC measures (see bench/metrics.py).
+
+    python -m bench.eval_retrieval --index DIR --queries human [--quickdraw DIR] --out human.json
+    python -m bench.eval_retrieval --index DIR --queries synthetic --models DIR --seed 0 \\
+        [--per-model 2] --out synthetic.json [--plots DIR]
+    python -m bench.eval_retrieval --compare a.json b.json --plots DIR   # plots of several runs
+
+Each query ranks every model of the index (index.search with k = number of models); a model's
+score is its best view's. Prints a table (means over queries, per-class NN) and writes JSON with
+the measures, per-class figures, the precision-recall curve, timings, every query's outcome, and
+the command, data, seed and machine. Plots (precision-recall curves, per-class NN bars) are PNGs
+drawn with OpenCV (matplotlib is not a dependency of the project).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from bench import metrics
+from bench.queries import DEFAULT_MODELS, DEFAULT_QUICKDRAW, Query, quickdraw_queries, synthetic_queries
+
+# OpenSSE (C++ tools, default parameters, 1000 words) on quickdraw_dev, 380 models (issue 4).
+OPENSSE_QUICKDRAW = {"nn": 0.335, "ft": 0.238, "st": 0.368, "e": 0.250, "dcg": 0.564, "map": 0.258}
+OPENSSE_PER_CLASS_NN = {"FourLeg": 0.14, "Bird": 0.04}
+TABLE_MEASURES = ("nn", "ft", "st", "e", "dcg", "map", "top1", "top5")
+
+
+def _angle_deg(a, b) -> float:
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    c = float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def evaluate(index, queries: Iterable[Query], progress: bool = False) -> dict:
+    """Rank all models of `index` for every query and measure. Queries of a class the index does
+    not hold are skipped (counted); a query the descriptor cannot encode (no strokes) gets an
+    empty ranking, so it scores 0."""
+    models = index.models
+    n_models = len(models)
+    class_size = Counter(m.category for m in models)
+    ids = {m.model_id for m in models}
+    measured, records, search_s, skipped, failed = [], [], [], Counter(), 0
+    started = time.perf_counter()
+    gen_s = 0.0
+    it = iter(queries)
+    while True:
+        t0 = time.perf_counter()
+        q = next(it, None)
+        gen_s += time.perf_counter() - t0
+        if q is None:
+            break
+        if q.psb_class not in class_size:
+            skipped[q.psb_class] += 1
+            continue
+        t0 = time.perf_counter()
+        error = None
+        try:
+            hits = index.search(q.image, k=n_models)
+        except ValueError as exc:  # e.g. "sketch has no strokes"
+            hits, error = [], str(exc)
+            failed += 1
+        search_s.append(time.perf_counter() - t0)
+        target = q.model_id if q.model_id in ids else None
+        m = metrics.query_measures([h.category for h in hits], q.psb_class, class_size[q.psb_class],
+                                   [h.model_id for h in hits], target)
+        measured.append(m)
+        rec = {"key": q.key_id, "class": q.psb_class, "word": q.word, "model": q.model_id,
+               **{k: v for k, v in m.to_json().items() if k not in ("label", "n_relevant")},
+               "top5": [[h.model_id, round(h.score, 4)] for h in hits[:5]]}
+        if error:
+            rec["error"] = error
+        if target is not None and hits and hits[0].model_id == target and "direction" in q.meta:
+            rec["view_error_deg"] = round(_angle_deg(hits[0].direction, q.meta["direction"]), 2)
+        for key in ("offset_deg", "elevation_deg", "line_width"):
+            if key in q.meta:
+                rec[key] = q.meta[key]
+        records.append(rec)
+        if progress and len(measured) % 50 == 0:
+            print(f"  {len(measured)} queries, {time.perf_counter() - started:.0f} s", file=sys.stderr)
+    if not measured:
+        raise ValueError("no query of a class the index holds")
+    summary = metrics.summarize(measured)
+    s = np.asarray(search_s)
+    summary["timing"] = {"queries_s": round(gen_s, 2), "search_total_s": round(float(s.sum()), 2),
+                         "search_mean_ms": round(float(s.mean()) * 1e3, 1),
+                         "search_median_ms": round(float(np.median(s)) * 1e3, 1),
+                         "search_p95_ms": round(float(np.percentile(s, 95)) * 1e3, 1)}
+    summary.update(models=n_models, classes_in_index=dict(sorted(class_size.items())),
+                   skipped=dict(skipped), failed=failed, per_query=records)
+    view_err = [r["view_error_deg"] for r in records if "view_error_deg" in r]
+    if view_err:
+        summary["matched_view_error_deg"] = {"median": float(np.median(view_err)),
+                                             "within_30": float(np.mean(np.asarray(view_err) <= 30))}
+    return summary
+
+
+def machine() -> str:
+    from bench.core_bench import machine as core_machine
+
+    return core_machine()
+
+
+def make_queries(index, query_set: str, models_dir: Path | str = DEFAULT_MODELS,
+                 quickdraw_dir: Path | str = DEFAULT_QUICKDRAW, seed: int = 0, per_model: int = 2,
+                 min_offset_deg: float = 5.0, max_offset_deg: float | None = 12.0, perturb: bool = True,
+                 human_width: int = 3, human_scale_to: float | None = None,
+                 classes: Sequence[str] | None = None, limit: int | None = None) -> tuple[Iterable[Query], dict]:
+    """The query iterable and a description of it (for the results)."""
+    from services.core.views import view_set
+
+    if query_set == "human":
+        qs = quickdraw_queries(quickdraw_dir, width=human_width, scale_to=human_scale_to, classes=classes)
+        qs = qs[:limit] if limit else qs
+        return qs, {"set": "human", "data": str(quickdraw_dir), "width_px": human_width,
+                    "scale_to": human_scale_to, "queries": len(qs)}
+    if query_set != "synthetic":
+        raise ValueError(f"query set must be 'synthetic' or 'human', got {query_set!r}")
+    cam = dict(index.camera_params)
+    line_mode = cam.pop("line_mode", "contours+creases")
+    cam = {k: v for k, v in cam.items() if k in ("width", "height", "distance", "projection", "ortho_scale",
+                                                 "yfov_deg")}
+    chosen = [m.model_id for m in index.models if classes is None or m.category in classes]
+    if limit:
+        # A spread over classes: every k-th model rather than the first classes only.
+        step = max(1, len(chosen) // max(1, math.ceil(limit / per_model)))
+        chosen = chosen[::step][:math.ceil(limit / per_model)]
+    qs = synthetic_queries(models_dir, per_model=per_model, seed=seed, views=view_set(index.view_set),
+                           min_offset_deg=min_offset_deg, max_offset_deg=max_offset_deg, perturb=perturb,
+                           camera_kw=cam, line_mode=line_mode, model_ids=chosen)
+    return qs, {"set": "synthetic", "data": str(models_dir), "seed": seed, "per_model": per_model,
+                "offset_deg": [min_offset_deg, max_offset_deg], "perturb": perturb, "line_mode": line_mode,
+                "camera": cam, "queries": per_model * len(chosen)}
+
+
+def run(index_dir: Path | str, query_set: str, models_dir: Path | str = DEFAULT_MODELS,
+        quickdraw_dir: Path | str = DEFAULT_QUICKDRAW, seed: int = 0, per_model: int = 2,
+        progress: bool = False, **query_kw) -> dict:
+    """Evaluate the index in index_dir on a query set ('synthetic' or 'human'); returns the results
+    (what the CLI writes as JSON). query_kw: see make_queries."""
+    from services.retrieval.index import SketchIndex
+
+    t0 = time.perf_counter()
+    index = SketchIndex.load(index_dir)
+    load_s = time.perf_counter() - t0
+    queries, described = make_queries(index, query_set, models_dir, quickdraw_dir, seed, per_model, **query_kw)
+    t0 = time.perf_counter()
+    result = evaluate(index, queries, progress=progress)
+    result["timing"].update(index_load_s=round(load_s, 2), total_s=round(time.perf_counter() - t0, 2))
+    result["queries"] = {**described, "queries": result["mean"]["queries"]}
+    result["index"] = {"dir": str(index_dir), **index.info(),
+                       "descriptor_params": getattr(index.descriptor, "params", dict)()}
+    result["machine"] = machine()
+    result["date"] = time.strftime("%Y-%m-%d %H:%M")
+    if query_set == "human":
+        result["reference"] = {"opensse_quickdraw_380_models": OPENSSE_QUICKDRAW,
+                               "opensse_per_class_nn": OPENSSE_PER_CLASS_NN}
+    return result
+
+
+# --- report -------------------------------------------------------------------------------
+def _fmt(v) -> str:
+    return f"{v:.3f}" if isinstance(v, (int, float)) and v is not None else "  -  "
+
+
+def table(result: dict) -> str:
+    mean, cm = result["mean"], result["class_mean"]
+    cols = [k for k in TABLE_MEASURES if k in mean]
+    lines = [f"{result['queries']['set']} queries: {mean['queries']} on {result['models']} models "
+             f"({result['index'].get('descriptor')}, {result['index'].get('view_set')})",
+             f"{'':22s}" + "".join(f"{c.upper():>8s}" for c in cols),
+             f"{'mean over queries':22s}" + "".join(f"{_fmt(mean[c]):>8s}" for c in cols),
+             f"{'mean over classes':22s}" + "".join(f"{_fmt(cm.get(c)):>8s}" for c in cols)]
+    ref = result.get("reference", {}).get("opensse_quickdraw_380_models")
+    if ref:
+        lines.append(f"{'OpenSSE (issue 4)':22s}" + "".join(f"{_fmt(ref.get(c)):>8s}" for c in cols))
+    lines.append("")
+    lines.append(f"{'class':12s}{'n':>5s}" + "".join(f"{c.upper():>8s}" for c in cols))
+    for c, v in result["per_class"].items():
+        lines.append(f"{c:12s}{v['queries']:5d}" + "".join(f"{_fmt(v.get(k)):>8s}" for k in cols))
+    t = result["timing"]
+    lines.append("")
+    lines.append(f"search {t['search_mean_ms']} ms mean, {t['search_median_ms']} median, {t['search_p95_ms']} p95; "
+                 f"queries made in {t['queries_s']} s; total {t.get('total_s', '?')} s; failed {result['failed']}, "
+                 f"skipped {sum(result['skipped'].values())}")
+    if "matched_view_error_deg" in result:
+        v = result["matched_view_error_deg"]
+        lines.append(f"matched view of a correct top-1: median {v['median']:.1f} deg off the query's view, "
+                     f"{100 * v['within_30']:.0f}% within 30 deg")
+    return "\n".join(lines)
+
+
+# --- plots (OpenCV; no matplotlib in the project) ------------------------------------------
+_COLORS = [(180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214), (189, 103, 148), (75, 86, 140),
+           (194, 119, 227), (127, 127, 127), (34, 189, 188), (207, 190, 23)]  # BGR, tab10
+_FONT = cv2.FONT_HERSHEY_SIMPLEX
+
+
+def _text(img, s, org, scale=0.45, color=(0, 0, 0), anchor="left"):
+    (w, h), _ = cv2.getTextSize(s, _FONT, scale, 1)
+    x, y = org
+    if anchor == "center":
+        x -= w // 2
+    elif anchor == "right":
+        x -= w
+    cv2.putText(img, s, (int(x), int(y + h // 2)), _FONT, scale, color, 1, cv2.LINE_AA)
+
+
+def _vertical_text(img, s, center, scale=0.45):
+    (w, h), base = cv2.getTextSize(s, _FONT, scale, 1)
+    patch = np.full((h + base + 4, w + 4, 3), 255, np.uint8)
+    cv2.putText(patch, s, (2, h + 2), _FONT, scale, (0, 0, 0), 1, cv2.LINE_AA)
+    patch = cv2.rotate(patch, cv2.ROTATE_90_COUNTERCLOCKWISE)
+    ph, pw = patch.shape[:2]
+    y0, x0 = int(center[1] - ph // 2), int(center[0] - pw // 2)
+    y0, x0 = max(0, y0), max(0, x0)
+    region = img[y0:y0 + ph, x0:x0 + pw]
+    np.minimum(region, patch[:region.shape[0], :region.shape[1]], out=region)
+
+
+class _Axes:
+    def __init__(self, width, height, left=70, right=20, top=40, bottom=60, ymax=1.0):
+        self.img = np.full((height, width, 3), 255, np.uint8)
+        self.x0, self.x1, self.y0, self.y1 = left, width - right, height - bottom, top
+        self.ymax = ymax
+
+    def px(self, x, y):
+        return (int(round(self.x0 + x * (self.x1 - self.x0))),
+                int(round(self.y0 - y / self.ymax * (self.y0 - self.y1))))
+
+    def frame(self, title, xlabel, ylabel, xticks=True):
+        img = self.img
+        for t in np.linspace(0, self.ymax, 6):
+            p = self.px(0, t)
+            cv2.line(img, (self.x0, p[1]), (self.x1, p[1]), (225, 225, 225), 1)
+            _text(img, f"{t:.1f}", (self.x0 - 8, p[1]), anchor="right")
+        if xticks:
+            for t in np.linspace(0, 1, 6):
+                p = self.px(t, 0)
+                cv2.line(img, (p[0], self.y0), (p[0], self.y1), (225, 225, 225), 1)
+                _text(img, f"{t:.1f}", (p[0], self.y0 + 14), anchor="center")
+        cv2.rectangle(img, (self.x0, self.y1), (self.x1, self.y0), (0, 0, 0), 1)
+        _text(img, title, ((self.x0 + self.x1) // 2, 18), scale=0.55, anchor="center")
+        if xlabel:
+            _text(img, xlabel, ((self.x0 + self.x1) // 2, img.shape[0] - 16), anchor="center")
+        _vertical_text(img, ylabel, (16, (self.y0 + self.y1) // 2))
+
+    def legend(self, names, corner="upper-right"):
+        """A boxed legend inside the axes at a corner ('upper-right' or 'lower-left')."""
+        width = max(cv2.getTextSize(n, _FONT, 0.45, 1)[0][0] for n in names) + 40
+        height = 20 * len(names) + 6
+        if corner == "lower-left":
+            left, top = self.x0 + 10, self.y0 - 10 - height
+        else:
+            left, top = self.x1 - 10 - width, self.y1 + 10
+        cv2.rectangle(self.img, (left, top), (left + width, top + height), (255, 255, 255), -1)
+        cv2.rectangle(self.img, (left, top), (left + width, top + height), (160, 160, 160), 1)
+        for i, n in enumerate(names):
+            yy = top + 13 + 20 * i
+            cv2.line(self.img, (left + 6, yy), (left + 28, yy), _COLORS[i % len(_COLORS)], 3, cv2.LINE_AA)
+            _text(self.img, n, (left + 34, yy))
+
+
+def plot_pr_curves(curves: dict[str, tuple[Sequence[float], Sequence[float]]], path: Path | str,
+                   title: str = "Precision-recall") -> Path:
+    """One line per method: name -> (recall levels, precision). Writes a PNG."""
+    ax = _Axes(760, 520)
+    ax.frame(title, "recall", "precision")
+    for i, (_, (r, p)) in enumerate(curves.items()):
+        color = _COLORS[i % len(_COLORS)]
+        pts = np.array([ax.px(x, y) for x, y in zip(r, p, strict=True)], np.int32)
+        cv2.polylines(ax.img, [pts.reshape(-1, 1, 2)], False, color, 2, cv2.LINE_AA)
+        for q in pts:
+            cv2.circle(ax.img, tuple(int(v) for v in q), 3, color, -1, cv2.LINE_AA)
+    ax.legend(list(curves), corner="lower-left")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), ax.img)
+    return path
+
+
+def plot_class_bars(values: dict[str, dict[str, float]], path: Path | str, title: str = "Nearest neighbour per class",
+                    ylabel: str = "NN") -> Path:
+    """Grouped bars: values[method][class]. Writes a PNG."""
+    methods = list(values)
+    classes = sorted({c for v in values.values() for c in v})
+    group = max(40, 14 * len(methods) + 16)
+    ax = _Axes(max(520, 90 + group * len(classes)), 540 + 20 * len(methods), top=50 + 20 * len(methods),
+               bottom=100)
+    ax.frame(title, "", ylabel, xticks=False)
+    span = ax.x1 - ax.x0
+    bar = (span / max(1, len(classes)) - 12) / max(1, len(methods))
+    for ci, c in enumerate(classes):
+        gx = ax.x0 + span * ci / len(classes) + 6
+        for mi, m in enumerate(methods):
+            v = values[m].get(c)
+            if v is None:
+                continue
+            top = ax.px(0, v)[1]
+            x = int(gx + mi * bar)
+            cv2.rectangle(ax.img, (x, top), (int(x + bar) - 1, ax.y0), _COLORS[mi % len(_COLORS)], -1)
+            if bar >= 22:
+                _text(ax.img, f"{v:.2f}", (x + bar / 2, top - 8), scale=0.35, anchor="center")
+        _vertical_text(ax.img, c, (int(gx + bar * len(methods) / 2), ax.y0 + 45))
+    for i, m in enumerate(methods):  # legend above the axes, where no bar reaches
+        y = 38 + 20 * i
+        cv2.line(ax.img, (ax.x0 + 4, y), (ax.x0 + 26, y), _COLORS[i % len(_COLORS)], 6)
+        _text(ax.img, m, (ax.x0 + 32, y))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), ax.img)
+    return path
+
+
+def label_of(result: dict) -> str:
+    return result.get("label") or f"{result['index'].get('descriptor')} ({result['queries']['set']})"
+
+
+def _labels(results: Sequence[dict]) -> list[str]:
+    seen: Counter = Counter()
+    out = []
+    for r in results:
+        name = label_of(r)
+        seen[name] += 1
+        out.append(name if seen[name] == 1 else f"{name} #{seen[name]}")
+    return out
+
+
+def write_plots(results: Sequence[dict], directory: Path | str, stem: str = "retrieval") -> list[Path]:
+    """<stem>_pr.png (precision-recall, one curve per result) and <stem>_class_nn.png."""
+    directory = Path(directory)
+    names = _labels(results)
+    curves = {n: (r["pr"]["recall"], r["pr"]["precision"]) for n, r in zip(names, results, strict=True)}
+    bars = {n: {c: v["nn"] for c, v in r["per_class"].items()} for n, r in zip(names, results, strict=True)}
+    return [plot_pr_curves(curves, directory / f"{stem}_pr.png"),
+            plot_class_bars(bars, directory / f"{stem}_class_nn.png")]
+
+
+# --- CLI ------------------------------------------------------------------------------------
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--index", type=Path, help="index directory (cloudsketch index build)")
+    p.add_argument("--queries", choices=("synthetic", "human"), default="human")
+    p.add_argument("--models", type=Path, default=DEFAULT_MODELS, help="meshes the synthetic sketches are drawn from")
+    p.add_argument("--quickdraw", type=Path, default=DEFAULT_QUICKDRAW, help="directory of *.ndjson")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--per-model", type=int, default=2, help="synthetic sketches per model")
+    p.add_argument("--min-offset", type=float, default=5.0, help="degrees from the nearest database view")
+    p.add_argument("--max-offset", type=float, default=12.0, help="degrees; 0 for no upper bound")
+    p.add_argument("--clean", action="store_true", help="synthetic: plain line drawings, no doodle")
+    p.add_argument("--human-width", type=int, default=3, help="stroke width of rasterised human sketches, px")
+    p.add_argument("--human-scale", type=float, default=None,
+                   help="rescale human drawings to this longer side (px) before rasterising")
+    p.add_argument("--classes", help="comma-separated classes to query (default all)")
+    p.add_argument("--limit", type=int, help="at most this many queries (development)")
+    p.add_argument("--label", help="name of this run in tables and plots")
+    p.add_argument("--out", type=Path, help="results JSON")
+    p.add_argument("--plots", type=Path, help="directory for PNG plots")
+    p.add_argument("--compare", type=Path, nargs="+", help="plot these results JSON files together")
+    p.add_argument("--quiet", action="store_true")
+    a = p.parse_args(argv)
+    if a.compare:
+        results = [json.loads(f.read_text()) for f in a.compare]
+        for r in results:
+            print(table(r), "\n")
+        if a.plots:
+            for path in write_plots(results, a.plots, stem="compare"):
+                print(f"wrote {path}")
+        return 0
+    if a.index is None:
+        p.error("--index is required (or --compare)")
+    result = run(a.index, a.queries, a.models, a.quickdraw, a.seed, a.per_model, progress=not a.quiet,
+                 min_offset_deg=a.min_offset, max_offset_deg=a.max_offset or None, perturb=not a.clean,
+                 human_width=a.human_width, human_scale_to=a.human_scale,
+                 classes=a.classes.split(",") if a.classes else None, limit=a.limit)
+    result["command"] = "python -m bench.eval_retrieval " + " ".join(argv if argv is not None else sys.argv[1:])
+    if a.label:
+        result["label"] = a.label
+    print(table(result))
+    if a.out:
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(json.dumps(result, indent=1))
+        print(f"wrote {a.out}")
+    if a.plots:
+        for path in write_plots([result], a.plots, stem=f"retrieval_{a.queries}"):
+            print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

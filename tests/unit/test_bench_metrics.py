@@ -1,0 +1,118 @@
+"""SHREC measures on hand-made rankings whose values are worked out by hand in the comments."""
+import math
+
+import numpy as np
+import pytest
+
+from bench import metrics as m
+
+R, N = True, False
+
+
+def test_perfect_ranking_scores_one_everywhere_but_e():
+    rel = [R, R, R] + [N] * 37  # |C| = 3 of 40 models, all on top
+    assert m.nearest_neighbor(rel) == 1.0
+    assert m.first_tier(rel, 3) == 1.0
+    assert m.second_tier(rel, 3) == 1.0
+    assert m.dcg(rel, 3) == pytest.approx(1.0)
+    assert m.average_precision(rel, 3) == pytest.approx(1.0)
+    np.testing.assert_allclose(m.precision_recall(rel, 3), 1.0)
+    # top 32: P = 3/32, R = 1 -> 2PR/(P+R) = (6/32)/(35/32) = 6/35, the best any ranking can do
+    assert m.e_measure(rel, 3) == pytest.approx(6 / 35)
+
+
+def test_known_ranking():
+    rel = [R, N, R, N, N]  # |C| = 2, relevant at ranks 1 and 3
+    assert m.nearest_neighbor(rel) == 1.0
+    assert m.first_tier(rel, 2) == 0.5  # top 2 holds one of two
+    assert m.second_tier(rel, 2) == 1.0  # top 4 holds both
+    assert m.average_precision(rel, 2) == pytest.approx((1 / 1 + 2 / 3) / 2)
+    assert m.dcg(rel, 2) == pytest.approx((1 + 1 / math.log2(3)) / (1 + 1 / math.log2(2)))
+    # a 5-model database: P over its 5 = 2/5, R = 1 -> 2 * 0.4 / 1.4 = 4/7
+    assert m.e_measure(rel, 2) == pytest.approx(4 / 7)
+    pr = m.precision_recall(rel, 2)
+    np.testing.assert_allclose(pr[m.RECALL_LEVELS <= 0.5], 1.0)
+    np.testing.assert_allclose(pr[m.RECALL_LEVELS > 0.5], 2 / 3)
+
+
+def test_worst_top_and_single_relevant():
+    rel = [N, N, R]
+    assert m.nearest_neighbor(rel) == 0.0
+    assert m.first_tier(rel, 1) == 0.0
+    assert m.second_tier(rel, 1) == 0.0
+    assert m.average_precision(rel, 1) == pytest.approx(1 / 3)
+    assert m.dcg(rel, 1) == pytest.approx(1 / math.log2(3))
+    assert m.e_measure(rel, 1) == pytest.approx(2 * (1 / 3) / (1 / 3 + 1))
+    np.testing.assert_allclose(m.precision_recall(rel, 1), 1 / 3)
+
+
+def test_interpolated_precision_takes_the_best_later_precision():
+    rel = [R, N, N, R, R, R]  # precisions 1, 2/4, 3/5, 4/6 at recalls .25, .5, .75, 1
+    pr = m.precision_recall(rel, 4)
+    np.testing.assert_allclose(pr[m.RECALL_LEVELS <= 0.25], 1.0)
+    np.testing.assert_allclose(pr[m.RECALL_LEVELS > 0.25], 2 / 3)  # 4/6 beats 2/4 and 3/5
+    assert m.average_precision(rel, 4) == pytest.approx((1 + 2 / 4 + 3 / 5 + 4 / 6) / 4)
+
+
+def test_e_measure_uses_the_top_32_only():
+    rel = [N] * 32 + [R] * 5
+    assert m.e_measure(rel, 5) == 0.0
+    rel = [N] * 31 + [R] * 5  # one relevant at rank 32: P = 1/32, R = 1/5
+    p, r = 1 / 32, 1 / 5
+    assert m.e_measure(rel, 5) == pytest.approx(2 * p * r / (p + r))
+
+
+def test_incomplete_ranking_counts_missing_relevant_as_never_found():
+    rel = [R, N]  # |C| = 3, only one reached
+    assert m.average_precision(rel, 3) == pytest.approx(1 / 3)
+    assert m.first_tier(rel, 3) == pytest.approx(1 / 3)
+    pr = m.precision_recall(rel, 3)
+    np.testing.assert_allclose(pr[m.RECALL_LEVELS <= 1 / 3], 1.0)
+    np.testing.assert_allclose(pr[m.RECALL_LEVELS > 1 / 3 + 1e-9], 0.0)
+    assert m.dcg(rel, 3) == pytest.approx(1 / (1 + 1 + 1 / math.log2(3)))
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="n_relevant"):
+        m.first_tier([R], 0)
+    with pytest.raises(ValueError, match="more than n_relevant"):
+        m.average_precision([R, R], 1)
+    with pytest.raises(ValueError, match="ranked_ids"):
+        m.query_measures(["a"], "a", 1, target_id="x")
+    with pytest.raises(ValueError, match="no queries"):
+        m.summarize([])
+
+
+def test_target_rank():
+    assert m.target_rank(["a", "b", "c"], "c") == 3
+    assert m.target_rank(["a", "b"], "z") is None
+
+
+def test_query_measures_and_summary():
+    ids = ["Cup/1", "Chair/1", "Cup/2", "Chair/2"]
+    labels = [i.split("/")[0] for i in ids]
+    q1 = m.query_measures(labels, "Cup", 2, ids, "Cup/1")  # rel R N R N, own model first
+    assert (q1.nn, q1.ft, q1.st) == (1.0, 0.5, 1.0)
+    assert q1.ap == pytest.approx(5 / 6) and q1.rank == 1
+    q2 = m.query_measures(labels, "Cup", 2, ids, "Cup/2")  # same ranking, own model third
+    assert q2.rank == 3
+    q3 = m.query_measures(labels, "Chair", 2, ids, "Chair/2")  # rel N R N R: AP (1/2 + 2/4) / 2
+    assert q3.nn == 0.0 and q3.ap == pytest.approx(0.5) and q3.rank == 4
+    s = m.summarize([q1, q2, q3])
+    assert s["mean"]["nn"] == pytest.approx(2 / 3)
+    assert s["mean"]["map"] == pytest.approx((5 / 6 + 5 / 6 + 0.5) / 3)
+    assert s["mean"]["top1"] == pytest.approx(1 / 3)
+    assert s["mean"]["top5"] == pytest.approx(1.0)
+    assert s["per_class"]["Cup"]["nn"] == 1.0 and s["per_class"]["Chair"]["nn"] == 0.0
+    assert s["class_mean"]["nn"] == pytest.approx(0.5)  # classes weigh equally
+    assert s["class_mean"]["classes"] == 2
+    assert len(s["pr"]["precision"]) == len(m.RECALL_LEVELS) == 20
+    assert s["pr"]["recall"][0] == 0.05 and s["pr"]["recall"][-1] == 1.0
+    assert q1.to_json()["rank"] == 1
+
+
+def test_queries_without_target_have_no_instance_figures():
+    q = m.query_measures(["a", "b"], "a", 1)
+    assert not q.has_target and q.rank is None
+    s = m.summarize([q])
+    assert "top1" not in s["mean"] and s["mean"]["nn"] == 1.0
