@@ -164,8 +164,28 @@ def run_demo(args) -> int:
                "timings_s": {k: round(v, 3) for k, v in timings.items()},
                "recorded_iterations": len(iterations.iterations)}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_overview(out)
     print_summary(summary, out)
     return 0
+
+
+OVERVIEW = (("sketch.png", "1. the user's sketch"), ("overlay_before_icp.png", "2. hit at the matched view"),
+            ("overlay_after_icp.png", "3. after ICP"), ("contours.png", "4. extracted contours"),
+            ("edited_sketch.png", "5. edited, retrieve again"), ("overlay_final.png", "6. final model"))
+
+
+def write_overview(out: Path) -> None:
+    """overview.png: the loop's steps side by side, for people who would rather look than read."""
+    from .demo_models import make_contact_sheet
+
+    tiles = []
+    for name, label in OVERVIEW:
+        image = formats.load_image(out / name)
+        if image.ndim == 3 and image.shape[2] == 4:  # RGBA overlay on white
+            alpha = image[..., 3:4] / 255.0
+            image = (image[..., :3] * alpha + 255 * (1 - alpha)).astype(np.uint8)
+        tiles.append((label, image))
+    make_contact_sheet(tiles, out / "overview.png", columns=len(tiles), tile_size=220)
 
 
 def edit_contours(contours, sketch: np.ndarray, seed: int) -> np.ndarray:

@@ -26,7 +26,10 @@ def build_service(name: str, config_path=None, **overrides):
 
 
 def run_service(name: str, config_path=None, **overrides) -> None:
-    service, config = build_service(name, config_path, **overrides)
+    try:
+        service, config = build_service(name, config_path, **overrides)
+    except (ValueError, RuntimeError, OSError) as exc:  # bad config, plugin, index or GL: say so, no traceback
+        raise SystemExit(f"cloudsketch serve {name}: {exc}") from None
     try:
         run_until_signal(service, on_ready=lambda port: print(f"{name} listening on {config.host}:{port}", flush=True))
     finally:

@@ -40,7 +40,7 @@ class GalifBof(Descriptor):
                  thin: bool = True, stroke_width: int = 3, orientations: int = 4,
                  peak_frequency: float = 0.1, line_width: float = 0.02, bandwidth: float = 0.3,
                  patch_area: float = 0.125, tiles: int = 4, grid: int = 32,
-                 train_samples: int = 250_000, kmeans_iters: int = 20, seed: int = 0):
+                 train_samples: int = 100_000, kmeans_iters: int = 20, seed: int = 0):
         self.vocab_size = int(vocab_size)
         self.size = int(size)
         self.margin = float(margin)

@@ -47,7 +47,7 @@ DescriptorFactory = Callable[[str], Descriptor]
 BackendFactory = Callable[[str, int], IndexBackend]
 
 
-class SketchIndexError(Exception):
+class SketchIndexError(RuntimeError):
     """Base of the index's own errors."""
 
 

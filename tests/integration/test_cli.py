@@ -106,3 +106,15 @@ def test_session_commands(models_dir, index_dir, sketch_png, tmp_path):
         other = cli("session", "--server", stack.addresses["session"], "--token", "someone-else-42", "info", sid,
                     check=False)
         assert other.returncode == 1 and "PERMISSION_DENIED" in other.stderr
+
+
+def test_serve_refuses_bad_start_up_clearly(tmp_path):
+    proc = cli("serve", "retrieval", env={"CLOUDSKETCH_RETRIEVAL_PORT": "0"}, check=False, timeout=60)
+    assert proc.returncode == 1 and "CLOUDSKETCH_RETRIEVAL_INDEX_DIR" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    proc = cli("serve", "align", env={"CLOUDSKETCH_ALIGN_PORT": "0", "CLOUDSKETCH_ALIGN_ALIGNER": "icp9000"},
+               check=False, timeout=60)
+    assert proc.returncode == 1 and "no plugin 'icp9000'" in proc.stderr and "open3d-icp" in proc.stderr
+    proc = cli("serve", "retrieval", env={"CLOUDSKETCH_RETRIEVAL_PORT": "0",
+                                          "CLOUDSKETCH_RETRIEVAL_INDEX_DIR": str(tmp_path)}, check=False, timeout=60)
+    assert proc.returncode == 1 and "manifest" in proc.stderr and "Traceback" not in proc.stderr

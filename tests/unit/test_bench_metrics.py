@@ -116,3 +116,55 @@ def test_queries_without_target_have_no_instance_figures():
     assert not q.has_target and q.rank is None
     s = m.summarize([q])
     assert "top1" not in s["mean"] and s["mean"]["nn"] == 1.0
+
+
+# --- the evaluation loop, on a fake index -----------------------------------------------------
+class _FakeIndex:
+    """Ranks models by how close their number is to the query image's mean grey level."""
+
+    def __init__(self):
+        from services.retrieval.index import ModelEntry
+
+        self.models = [ModelEntry(f"{c}/{i}", c, "", None, 1) for c, i in
+                       (("A", 1), ("A", 2), ("B", 3), ("B", 4))]
+
+    def search(self, image, k):
+        from services.retrieval.index import Hit
+
+        if not (image < 128).any():
+            raise ValueError("sketch has no strokes")
+        x = float(image[0, 0])
+        ranked = sorted(self.models, key=lambda e: abs(int(e.model_id.split("/")[1]) - x))[:k]
+        return [Hit(e.model_id, e.category, 1.0 / (1 + i), 0, (0.0, 0.0, 1.0)) for i, e in enumerate(ranked)]
+
+
+def test_evaluate_on_a_fake_index(tmp_path):
+    from bench.eval_retrieval import evaluate, table, write_plots
+    from bench.queries import Query
+
+    def img(v):
+        a = np.full((8, 8), 255, np.uint8)
+        a[0, 0], a[4, 4] = v, 0
+        return a
+
+    queries = [Query(img(1), "A", "q1", model_id="A/1"),  # ranks A/1 A/2 B/3 B/4: perfect, own first
+               Query(img(3), "A", "q2", model_id="A/2"),  # B/3 then A/2 (|3-2| = 1 ties B/4, stable) ...
+               Query(np.full((8, 8), 255, np.uint8), "B", "q3"),  # no strokes: empty ranking
+               Query(img(1), "Z", "q4")]  # class not in the index: skipped
+    r = evaluate(_FakeIndex(), queries)
+    assert r["mean"]["queries"] == 3 and r["skipped"] == {"Z": 1} and r["failed"] == 1
+    per = {p["key"]: p for p in r["per_query"]}
+    assert per["q1"]["nn"] == 1.0 and per["q1"]["ap"] == 1.0 and per["q1"]["rank"] == 1
+    assert per["q2"]["nn"] == 0.0 and per["q2"]["rank"] == 2
+    assert per["q3"]["nn"] == 0.0 and per["q3"]["ap"] == 0.0 and "error" in per["q3"]
+    assert r["models"] == 4 and r["classes_in_index"] == {"A": 2, "B": 2}
+    assert r["mean"]["top1"] == 0.5  # q1, q2 have targets; q3 has none
+    r.update(queries={"set": "fake"}, index={"descriptor": "fake", "view_set": "none"})
+    text = table(r)
+    assert "mean over queries" in text and "A " in text
+    paths = write_plots([r, r], tmp_path)
+    import cv2
+
+    for p in paths:
+        im = cv2.imread(str(p))
+        assert im is not None and im.shape[0] > 100 and (im < 200).any()
