@@ -202,7 +202,8 @@ class PyrenderRenderer(Renderer):
 
     name = "pyrender"
 
-    def __init__(self, platform: str = "egl", shading: str = "flat", cache_size: int = 8):
+    # cache_size: meshes kept uploaded; 32 holds a page of hits whose thumbnails are drawn in a row.
+    def __init__(self, platform: str = "egl", shading: str = "flat", cache_size: int = 32):
         if shading not in SHADINGS:
             raise ValueError(f"renderer shading must be one of {', '.join(SHADINGS)}, got {shading!r}")
         if cache_size < 1:

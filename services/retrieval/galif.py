@@ -54,7 +54,8 @@ class GalifBof(Descriptor):
         self.tiles = int(tiles)
         self.grid = int(grid)
         # Training-only settings: they change the learnt vocabulary, which is saved, so a search
-        # server need not repeat them (not part of params()).
+        # server need not repeat them (not part of params()). k-means time grows with the sample;
+        # 100 features a word matched 250 in retrieval quality at 2.5x less fit time.
         self.train_samples = int(train_samples)
         self.kmeans_iters = int(kmeans_iters)
         self.seed = int(seed)

@@ -71,3 +71,16 @@ def test_sigterm_drains_and_exits_cleanly():
         assert proc.wait(timeout=20) == 0
     finally:
         proc.kill()
+
+
+def test_message_size_limit_is_resource_exhausted(channel_to):
+    from services.core.limits import Limits
+
+    service = AlignService(load_config(port=0, limits=Limits(max_message_bytes=1024 * 1024)))
+    big = np.random.default_rng(1).normal(size=(100_000, 3))  # 1.2 MB as packed float32
+    req = _request()
+    req.cloud.data = formats.export_point_cloud(big, "f32")
+    with running(service) as address:
+        with pytest.raises(grpc.RpcError) as e:
+            align_pb2_grpc.AlignStub(channel_to(address)).Align(req, timeout=10)
+    assert e.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED

@@ -171,7 +171,8 @@ def test_plugin_entry_point_creates_it():
 def test_compute_is_fast(fitted):
     img = draw("star", width=2)
     fitted.compute(img)
-    t = time.perf_counter()
+    # CPU time, not wall time: the bound must hold on a machine shared with other jobs.
+    t = time.process_time()
     for _ in range(5):
         fitted.compute(img)
-    assert (time.perf_counter() - t) / 5 < 0.15  # ~15-25 ms here; loose for loaded CI machines
+    assert (time.process_time() - t) / 5 < 0.1  # ~15-20 ms of CPU here
