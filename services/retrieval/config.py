@@ -16,4 +16,6 @@ class RetrievalConfig(ServiceConfig):
     line_mode: str = "contours+creases"
     vocab_size: int = 1000
     render_address: str = "127.0.0.1:50051"  # AddModels renders new models there
-    thumbnail_size: int = 128
+    # FAISS threads per search: gRPC already serves queries in parallel, and small searches
+    # gain nothing from OpenMP while oversubscribed cores lose a lot.
+    search_threads: int = 1

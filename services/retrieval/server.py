@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import logging
 
+import faiss
 import numpy as np
 
 from cloudsketch.v1 import common_pb2, render_pb2, render_pb2_grpc, retrieval_pb2, retrieval_pb2_grpc
@@ -91,6 +92,7 @@ class RetrievalService:
             raise ValueError("retrieval: no index (set CLOUDSKETCH_RETRIEVAL_INDEX_DIR; build one with "
                              "`cloudsketch index build`)")
         self.config = config
+        faiss.omp_set_num_threads(max(1, config.search_threads))
         index = SketchIndex.load(config.index_dir)
         store = ModelStore(config.model_dir, limits=config.limits) if config.model_dir else None
         self.servicer = RetrievalServicer(config, index, store)

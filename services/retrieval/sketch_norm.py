@@ -117,6 +117,15 @@ def _place(crop: np.ndarray, size: int, content: int) -> np.ndarray:
     return canvas
 
 
+def _place_nearest(mask: np.ndarray, size: int) -> np.ndarray:
+    """A mask that already fits, centred unscaled on a size^2 canvas (uint8)."""
+    h, w = (min(n, size) for n in mask.shape)
+    canvas = np.zeros((size, size), dtype=np.uint8)
+    y0, x0 = (size - h) // 2, (size - w) // 2
+    canvas[y0:y0 + h, x0:x0 + w] = mask[:h, :w]
+    return canvas
+
+
 def _skeleton(coverage: np.ndarray, level: float) -> np.ndarray:
     binary = (coverage > level).astype(np.uint8) * 255
     return cv2.ximgproc.thinning(binary, thinningType=cv2.ximgproc.THINNING_GUOHALL) > 0
@@ -131,8 +140,10 @@ def _thin_canvas(crop: np.ndarray, size: int, content: int, stroke_width: int) -
     skel = _crop(_skeleton(first, 0.0 if downscaled else 0.5))
     if skel is None:  # thinning keeps at least a pixel of a blob; kept for safety
         skel = _crop(first > 0)
-    second = _place(skel.astype(np.float32), size, content)
-    line = _skeleton(second, 0.0).astype(np.uint8)
+    if max(skel.shape) >= content - 2:  # thin pen: the boxes agree, so only re-centre
+        line = _place_nearest(skel, size)
+    else:
+        line = _skeleton(_place(skel.astype(np.float32), size, content), 0.0).astype(np.uint8)
     if stroke_width > 1:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (stroke_width, stroke_width))
         line = cv2.dilate(line, kernel)
