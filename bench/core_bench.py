@@ -32,7 +32,9 @@ def machine() -> str:
                 break
     except OSError:
         pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}"
+    load = os.getloadavg()[0]  # other work on the machine inflates every time below
+    return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}; "
+            f"load average {load:.1f} when the run started")
 
 
 def percentile(values, q) -> float:
@@ -124,13 +126,14 @@ def main(argv=None) -> int:
     p.add_argument("--queries", type=int, default=100)
     p.add_argument("--aligns", type=int, default=20)
     args = p.parse_args(argv)
+    host = machine()  # before the run loads the machine itself
     if not args.data.is_dir():
         sys.exit(f"no meshes at {args.data}")
     r = bench(args.data, args.workers, args.queries, args.aligns)
     print(json.dumps(r))
     body = f"""## Core services (issue 2)
 
-Machine: {machine()}. Command: `python -m bench.core_bench` ({time.strftime('%Y-%m-%d')}).
+Machine: {host}. Command: `python -m bench.core_bench` ({time.strftime('%Y-%m-%d')}).
 Data: psb_watertight, the paper's classes {', '.join(PAPER_CLASSES)} ({r['models']} meshes) x {r['views']} views,
 descriptor galif-bof (1000 words), backend faiss-flat, {r['workers']} render processes.
 

@@ -89,6 +89,7 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=100)
     p.add_argument("--out", type=Path, default=ROOT / "BENCHMARKS.md")
     args = p.parse_args(argv)
+    host = machine()  # before the run loads the machine itself
     r = {**run_sessions(args.sessions, args.seed), **demo_wall_time()}
     print(json.dumps(r))
     d = r["demo_summary"]
@@ -96,7 +97,7 @@ def main(argv=None) -> int:
     rows = "\n".join(f"| {s} | {r['p50_ms'][s]} | {r['p95_ms'][s]} |" for s in STEPS)
     body = f"""## The modelling loop (issue 3)
 
-Machine: {machine()}. Command: `python -m bench.loop_bench --sessions {args.sessions}` ({time.strftime('%Y-%m-%d')}).
+Machine: {host}. Command: `python -m bench.loop_bench --sessions {args.sessions}` ({time.strftime('%Y-%m-%d')}).
 Data: the demo's parametric database (30 models, 5 classes, 102 views, galif-bof); each session a fresh
 2,000-point scan (1% noise, 20% cap cut, random pose and scale) of a random model; the session store is
 a private redis-server; times at the client over loopback gRPC.

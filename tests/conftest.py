@@ -24,3 +24,20 @@ def psb_dir() -> Path:
 def psb_mesh_path(category: str, index: int = 0) -> Path:
     files = sorted((PSB / category).glob("*.off"), key=lambda p: int(p.stem))
     return files[index]
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    """A real pyrender renderer (EGL unless the process chose OSMesa), one per test module."""
+    from services.render.pyrender_renderer import PyrenderRenderer, default_platform
+
+    r = PyrenderRenderer(platform=default_platform())
+    yield r
+    r.close()
+
+
+@pytest.fixture(scope="module")
+def box():
+    import trimesh
+
+    return trimesh.creation.box(extents=(1.0, 1.0, 1.0))

@@ -6,11 +6,10 @@ import time
 import numpy as np
 
 from cloudsketch.v1 import align_pb2, align_pb2_grpc
-from services.core import convert, formats, plugins
+from services.core import convert, plugins
 from services.core.config import load
 from services.core.errors import InvalidArgument
-from services.core.geometry import Normalization
-from services.core.model_ref import resolve_model
+from services.core.model_ref import cloud_from_proto, resolve_model
 from services.core.model_store import ModelStore
 from services.core.server import ServiceBinding
 
@@ -57,12 +56,7 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
     def Align(self, request, context):
         start = time.perf_counter()
         params = params_from_proto(request.params)
-        if not request.cloud.data:
-            raise InvalidArgument("cloud.data is empty")
-        cloud = formats.load_point_cloud(request.cloud.data, fmt=request.cloud.format or None, name="cloud",
-                                         limits=self.config.limits)
-        if request.normalize_cloud:
-            cloud = Normalization.of(cloud).apply(cloud)
+        cloud = cloud_from_proto(request.cloud, request.normalize_cloud, self.config.limits)
         mesh, _, _ = resolve_model(request.model, self.store, self.config.limits)
         init = self._initial_pose(request)
         points, normals = sample_surface(mesh, self.config.model_samples, seed=params.seed)

@@ -1,10 +1,10 @@
-"""Resolving a ModelRef (database id or inline mesh) to a normalised mesh."""
+"""Resolving the geometry a request carries: a ModelRef (database id or inline mesh), a point cloud."""
 from __future__ import annotations
 
 from cloudsketch.v1 import common_pb2 as pb
 
 from .errors import FailedPrecondition, InvalidArgument, NotFound
-from .formats import load_mesh
+from .formats import load_mesh, load_point_cloud
 from .geometry import Normalization, normalize_mesh
 from .limits import Limits
 from .model_store import ModelNotFound, ModelStore
@@ -30,3 +30,11 @@ def resolve_model(ref: pb.ModelRef, store: ModelStore | None, limits: Limits,
         normalised, norm = normalize_mesh(mesh)
         return normalised, norm, f"{field}.mesh"
     raise InvalidArgument(f"{field}: set model_id or mesh")
+
+
+def cloud_from_proto(cloud: pb.PointCloud, normalize: bool, limits: Limits, field: str = "cloud"):
+    """(N, 3) points; `normalize`: the client sent its own units, bring them to the unit sphere."""
+    if not cloud.data:
+        raise InvalidArgument(f"{field}.data is empty")
+    points = load_point_cloud(cloud.data, fmt=cloud.format or None, name=field, limits=limits)
+    return Normalization.of(points).apply(points) if normalize else points

@@ -9,9 +9,8 @@ from services.core import convert, formats, plugins
 from services.core.client import downstream_timeout
 from services.core.config import load
 from services.core.errors import InvalidArgument
-from services.core.geometry import Normalization
 from services.core.limits import check
-from services.core.model_ref import resolve_model
+from services.core.model_ref import cloud_from_proto, resolve_model
 from services.core.model_store import ModelStore
 from services.core.server import ServiceBinding
 from services.core.views import cameras_for, view_set
@@ -94,12 +93,7 @@ class RenderServicer(render_pb2_grpc.RenderServicer):
             strokes=convert.strokes_to_proto(polylines, camera.width, camera.height, request.line_width or 2))
 
     def RenderOverlay(self, request, context):
-        if not request.cloud.data:
-            raise InvalidArgument("cloud.data is empty")
-        points = formats.load_point_cloud(request.cloud.data, fmt=request.cloud.format or None, name="cloud",
-                                          limits=self.config.limits)
-        if request.normalize_cloud:
-            points = Normalization.of(points).apply(points)
+        points = cloud_from_proto(request.cloud, request.normalize_cloud, self.config.limits)
         mesh, _, _ = resolve_model(request.model, self.store, self.config.limits)
         camera = convert.camera_from_proto(request.camera, self.config.limits)
         pose = convert.matrix_from_proto(request.pose if request.HasField("pose") else None)

@@ -8,15 +8,7 @@ import trimesh
 from services.core.camera import PERSPECTIVE, Camera
 from services.core.geometry import normalize_mesh
 from services.render.line_drawing import draw, line_drawing
-from services.render.pyrender_renderer import PyrenderRenderer, default_platform
 from tests.conftest import PSB
-
-
-@pytest.fixture(scope="module")
-def renderer():
-    r = PyrenderRenderer(platform=default_platform())
-    yield r
-    r.close()
 
 
 @pytest.fixture(scope="module")

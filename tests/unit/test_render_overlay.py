@@ -2,24 +2,9 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
-import trimesh
 
 from services.core.camera import PERSPECTIVE, Camera
 from services.render.overlay import POINT_COLOR, render_overlay
-from services.render.pyrender_renderer import PyrenderRenderer, default_platform
-
-
-@pytest.fixture(scope="module")
-def renderer():
-    r = PyrenderRenderer(platform=default_platform())
-    yield r
-    r.close()
-
-
-@pytest.fixture(scope="module")
-def box():
-    return trimesh.creation.box(extents=(1.0, 1.0, 1.0))
 
 
 def _pixel(cam: Camera, point) -> tuple[int, int]:

@@ -12,18 +12,6 @@ from services.render.pyrender_renderer import PyrenderRenderer, default_platform
 from services.render.renderer import Renderer, RenderResult
 
 
-@pytest.fixture(scope="module")
-def renderer():
-    r = PyrenderRenderer(platform=default_platform())
-    yield r
-    r.close()
-
-
-@pytest.fixture(scope="module")
-def box():
-    return trimesh.creation.box(extents=(1.0, 1.0, 1.0))
-
-
 def _rot_y(deg: float) -> np.ndarray:
     m = np.eye(4)
     m[:3, :3] = trimesh.transformations.rotation_matrix(np.radians(deg), [0, 1, 0])[:3, :3]
