@@ -26,7 +26,14 @@ import cv2
 import numpy as np
 
 from bench import metrics
-from bench.queries import DEFAULT_MODELS, DEFAULT_QUICKDRAW, Query, quickdraw_queries, synthetic_queries
+from bench.queries import (
+    DEFAULT_MODELS,
+    DEFAULT_QUICKDRAW,
+    LINE_WIDTHS,
+    Query,
+    quickdraw_queries,
+    synthetic_queries,
+)
 
 # OpenSSE (C++ tools, default parameters, 1000 words) on quickdraw_dev, 380 models (issue 4).
 OPENSSE_QUICKDRAW = {"nn": 0.335, "ft": 0.238, "st": 0.368, "e": 0.250, "dcg": 0.564, "map": 0.258}
@@ -112,7 +119,7 @@ def machine() -> str:
 def make_queries(index, query_set: str, models_dir: Path | str = DEFAULT_MODELS,
                  quickdraw_dir: Path | str = DEFAULT_QUICKDRAW, seed: int = 0, per_model: int = 2,
                  min_offset_deg: float = 5.0, max_offset_deg: float | None = 12.0, perturb: bool = True,
-                 human_width: int = 3, human_scale_to: float | None = None,
+                 line_widths: Sequence[int] = LINE_WIDTHS, human_width: int = 3, human_scale_to: float | None = None,
                  classes: Sequence[str] | None = None, limit: int | None = None) -> tuple[Iterable[Query], dict]:
     """The query iterable and a description of it (for the results)."""
     from services.core.views import view_set
@@ -135,9 +142,10 @@ def make_queries(index, query_set: str, models_dir: Path | str = DEFAULT_MODELS,
         chosen = chosen[::step][:math.ceil(limit / per_model)]
     qs = synthetic_queries(models_dir, per_model=per_model, seed=seed, views=view_set(index.view_set),
                            min_offset_deg=min_offset_deg, max_offset_deg=max_offset_deg, perturb=perturb,
-                           camera_kw=cam, line_mode=line_mode, model_ids=chosen)
+                           line_widths=line_widths, camera_kw=cam, line_mode=line_mode, model_ids=chosen)
     return qs, {"set": "synthetic", "data": str(models_dir), "seed": seed, "per_model": per_model,
-                "offset_deg": [min_offset_deg, max_offset_deg], "perturb": perturb, "line_mode": line_mode,
+                "offset_deg": [min_offset_deg, max_offset_deg], "perturb": perturb,
+                "line_widths": list(line_widths), "line_mode": line_mode,
                 "camera": cam, "queries": per_model * len(chosen)}
 
 
@@ -356,6 +364,8 @@ def main(argv=None) -> int:
     p.add_argument("--min-offset", type=float, default=5.0, help="degrees from the nearest database view")
     p.add_argument("--max-offset", type=float, default=12.0, help="degrees; 0 for no upper bound")
     p.add_argument("--clean", action="store_true", help="synthetic: plain line drawings, no doodle")
+    p.add_argument("--line-widths", default="1,2,3,4",
+                   help="synthetic: pen widths (px) drawn at random, comma-separated (the database's is 2)")
     p.add_argument("--human-width", type=int, default=3, help="stroke width of rasterised human sketches, px")
     p.add_argument("--human-scale", type=float, default=None,
                    help="rescale human drawings to this longer side (px) before rasterising")
@@ -379,6 +389,7 @@ def main(argv=None) -> int:
         p.error("--index is required (or --compare)")
     result = run(a.index, a.queries, a.models, a.quickdraw, a.seed, a.per_model, progress=not a.quiet,
                  min_offset_deg=a.min_offset, max_offset_deg=a.max_offset or None, perturb=not a.clean,
+                 line_widths=tuple(int(w) for w in a.line_widths.split(",")),
                  human_width=a.human_width, human_scale_to=a.human_scale,
                  classes=a.classes.split(",") if a.classes else None, limit=a.limit)
     result["command"] = "python -m bench.eval_retrieval " + " ".join(argv if argv is not None else sys.argv[1:])

@@ -1,10 +1,13 @@
 #!/usr/bin/env bash
 # System libraries the wheels need: EGL/OSMesa for headless pyrender, libusb and libgomp for
-# open3d, redis-server for the session store's tests. Installed with apt when run as root.
+# open3d, redis-server for the session store's tests, Qt's for the desktop client.
+# Installed with apt when run as root.
 set -euo pipefail
 PKGS=(libegl1 libgl1 libegl-mesa0 libosmesa6 libusb-1.0-0 libgomp1 redis-server)
+# Qt's own libraries, for the desktop client and its offscreen tests.
+QT_PKGS=(libxkbcommon0 libfontconfig1 libglib2.0-0 libdbus-1-3)
 missing=()
-for p in "${PKGS[@]}"; do
+for p in "${PKGS[@]}" "${QT_PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
 [ ${#missing[@]} -eq 0 ] && exit 0

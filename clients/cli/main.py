@@ -43,6 +43,12 @@ def _demo(args) -> int:
     return run_demo(args)
 
 
+def _qt(args) -> int:
+    from clients.qt_client.app import run  # lazily: PySide6 loads only for this command
+
+    return run(args.server, args.embedded, args.token)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cloudsketch", description=__doc__)
     p.add_argument("--config", type=Path, default=None, help="TOML config file (else CLOUDSKETCH_CONFIG)")
@@ -93,6 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--models", type=Path, default=None, help="use this model folder instead of the built-in one")
     d.add_argument("--seed", type=int, default=7)
     d.set_defaults(func=_demo)
+
+    from clients.qt_client import add_arguments as add_qt_arguments  # Qt-free: PySide6 loads in _qt only
+
+    g = sub.add_parser("qt", help="the desktop client (PySide6): sketch over the cloud, retrieve, align, export")
+    add_qt_arguments(g)
+    g.set_defaults(func=_qt)
     return p
 
 

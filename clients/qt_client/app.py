@@ -1,0 +1,461 @@
+"""The desktop client's main window, and `cloudsketch qt` / `cloudsketch-qt`.
+
+A thin client: the canvas and the sketch live here, every step of the loop is a call to the
+session service made off the UI thread (workflow.py, workers.py). The window only wires
+actions to steps and results to widgets.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import secrets
+import sys
+from pathlib import Path
+
+from PySide6.QtCore import Qt
+from PySide6.QtGui import QAction, QActionGroup, QKeySequence
+from PySide6.QtWidgets import (
+    QApplication,
+    QDockWidget,
+    QFileDialog,
+    QFrame,
+    QHBoxLayout,
+    QInputDialog,
+    QLabel,
+    QMainWindow,
+    QProgressBar,
+    QPushButton,
+    QSpinBox,
+    QToolBar,
+    QVBoxLayout,
+    QWidget,
+)
+
+from . import add_arguments
+from .camera_control import OrbitCamera
+from .canvas import BRUSH, ERASER, VIEW, Canvas
+from .cloud_io import FILE_FILTER
+from .panels import HistoryList, HitStrip, ModelInfo
+from .settings import ASK, PIN, Settings
+from .sketch_layer import SketchLayer
+from .workers import CancellableSessionClient, Runner
+from .workflow import EXPORT_FORMATS, Workflow
+
+EXPORT_FILTER = "Wavefront OBJ (*.obj);;Stanford PLY (*.ply);;glTF binary (*.glb)"
+CALL_TIMEOUT_S = 120.0
+
+
+def _fill(container, actions) -> None:
+    """Adds actions to a menu or toolbar; None is a separator."""
+    for act in actions:
+        if act is None:
+            container.addSeparator()
+        else:
+            container.addAction(act)
+
+
+class ErrorBanner(QFrame):
+    """A failed call's message above the canvas, until dismissed or the next call: never modal,
+    so an error cannot block the window (or a test)."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.setStyleSheet("ErrorBanner { background: #fde2e1; border: 1px solid #e0a09c; }")
+        row = QHBoxLayout(self)
+        row.setContentsMargins(8, 4, 8, 4)
+        self.label = QLabel()
+        self.label.setWordWrap(True)
+        self.label.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
+        close = QPushButton("Dismiss")
+        close.clicked.connect(self.hide)
+        row.addWidget(self.label, 1)
+        row.addWidget(close)
+        self.hide()
+
+    def show_message(self, text: str) -> None:
+        self.label.setText(text)
+        self.show()
+
+
+class MainWindow(QMainWindow):
+    def __init__(self, server: str, token: str, settings: Settings | None = None, remember_server: bool = True):
+        super().__init__()
+        self.settings = settings or Settings()
+        self.server, self.token, self.remember_server = server, token, remember_server
+        self.sketch = SketchLayer(self)
+        self.canvas = Canvas(self.sketch)
+        self.runner = Runner(self)
+        self.workflow = Workflow(self.runner, CancellableSessionClient(server, token, CALL_TIMEOUT_S),
+                                 mesh_samples=self.settings.mesh_sample_points, parent=self)
+        self.banner = ErrorBanner()
+        self.hit_strip = HitStrip()
+        self.history = HistoryList()
+        self.info = ModelInfo()
+        self.camera_label = QLabel()
+        self.progress = QProgressBar()
+        self.cancel_button = QPushButton("Cancel")
+        self._chosen_hit = -1
+        self._build_layout()
+        self._build_actions()
+        self._connect()
+        self._restore()
+        self._update_camera_label()
+        self._update_actions()
+        self.canvas.setFocus()  # single-key tool shortcuts (V, B, E) go to the canvas, not a spin box
+
+    # --- construction ---------------------------------------------------------------------------
+    def _build_layout(self) -> None:
+        self.setWindowTitle(f"cloudsketch — {self.server}")
+        central = QWidget()
+        col = QVBoxLayout(central)
+        col.setContentsMargins(4, 4, 4, 4)
+        col.addWidget(self.banner)
+        col.addWidget(self.canvas, 1)
+        col.addWidget(QLabel("Hits (click one to align it to the cloud)"))
+        col.addWidget(self.hit_strip)
+        self.setCentralWidget(central)
+        side = QWidget()
+        side_col = QVBoxLayout(side)
+        side_col.addWidget(self.info)
+        side_col.addWidget(QLabel("History (select an iteration to go back to it)"))
+        side_col.addWidget(self.history, 1)
+        dock = QDockWidget("Session", self)
+        dock.setObjectName("session-dock")
+        dock.setWidget(side)
+        self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, dock)
+        self.progress.setRange(0, 0)  # busy mode: no percentage, just motion
+        self.progress.setMaximumWidth(140)
+        self.progress.hide()
+        self.cancel_button.hide()
+        self.camera_label.setStyleSheet("font-family: monospace;")
+        bar = self.statusBar()
+        bar.addPermanentWidget(self.progress)
+        bar.addPermanentWidget(self.cancel_button)
+        bar.addPermanentWidget(self.camera_label)
+
+    def _action(self, text: str, slot, shortcut=None, tip: str = "", checkable: bool = False,
+                checked: bool = False) -> QAction:
+        a = QAction(text, self)
+        if shortcut is not None:
+            a.setShortcut(QKeySequence(shortcut))
+            tip = f"{tip} ({a.shortcut().toString()})" if tip else ""
+        a.setToolTip(tip or text)
+        a.setStatusTip(tip or text)
+        a.setCheckable(checkable)
+        if checkable:
+            a.setChecked(checked)
+            a.toggled.connect(slot)
+        else:
+            a.triggered.connect(lambda _=False: slot())
+        self.addAction(a)  # shortcuts work wherever the focus is
+        return a
+
+    def _build_actions(self) -> None:
+        a = self._action
+        self.act_import = a("&Import point cloud…", self.import_cloud, QKeySequence.StandardKey.Open,
+                            "Open a point cloud (ply, pcd, xyz) or a mesh to sample (off, obj, ply)")
+        self.act_export = a("&Export model…", self.export_model, "Ctrl+S", "Save the aligned model (obj, ply, glb)")
+        self.act_quit = a("&Quit", self.close, QKeySequence.StandardKey.Quit)
+        self.act_retrieve = a("&Retrieve", self.retrieve, "Ctrl+R", "Find the models that match the sketch")
+        self.act_align = a("&Align (ICP)", self.align, "Ctrl+L", "Align the selected hit to the cloud with ICP")
+        self.act_contours = a("Extract &contours", self.extract_contours, "Ctrl+E",
+                              "Replace the sketch with the aligned model's contours, to edit")
+        self.act_cancel = a("Cancel", self.runner.cancel, "Esc", "Cancel the running call")
+        self.act_undo = self.sketch.undo_stack.createUndoAction(self, "&Undo")
+        self.act_undo.setShortcut(QKeySequence.StandardKey.Undo)
+        self.act_redo = self.sketch.undo_stack.createRedoAction(self, "&Redo")
+        self.act_redo.setShortcuts([QKeySequence.StandardKey.Redo, QKeySequence("Ctrl+Shift+Z")])
+        for act in (self.act_undo, self.act_redo):
+            self.addAction(act)
+        self.act_clear = a("C&lear sketch", self.sketch.clear, "Ctrl+Delete", "Remove every stroke (undoable)")
+        self.act_reset = a("Reset &view", self.canvas.reset_view, "Home", "Back to the front view")
+        self.act_sketch_view = a("&Back to sketch view", self.canvas.back_to_sketch_view, "Ctrl+B",
+                                 "Turn the view back to the one the sketch was drawn at")
+        self.act_axes = a("Show &axes", lambda on: self.canvas.set_toggle("axes", on), "Ctrl+1", "", True, True)
+        self.act_cloud = a("Show point &cloud", lambda on: self.canvas.set_toggle("cloud", on), "Ctrl+2", "",
+                           True, True)
+        self.act_model = a("Show &model", lambda on: self.canvas.set_toggle("model", on), "Ctrl+3", "", True, True)
+        self.act_ask = a("Ask before turning a sketched view", self._set_pin_policy, None,
+                         "Otherwise the sketch stays pinned to its view", True, self.settings.pin_policy == ASK)
+        self.act_server = a("Server address…", self.ask_server, None, "The session service HOST:PORT")
+        modes = QActionGroup(self)
+        self.act_view = a("&View (orbit)", lambda on: on and self.set_mode(VIEW), "V", "Drag to orbit", True, True)
+        self.act_brush = a("&Brush", lambda on: on and self.set_mode(BRUSH), "B", "Drag to draw", True)
+        self.act_eraser = a("&Eraser", lambda on: on and self.set_mode(ERASER), "E", "Drag to erase", True)
+        for act in (self.act_view, self.act_brush, self.act_eraser):
+            modes.addAction(act)
+        self.brush_spin = self._spin(1, 30, self.settings.brush_size, "Brush size (px)")
+        self.eraser_spin = self._spin(2, 120, self.settings.eraser_size, "Eraser size (px)")
+        self.canvas.brush_size, self.canvas.eraser_size = self.brush_spin.value(), self.eraser_spin.value()
+
+        menus = {"&File": (self.act_import, self.act_export, None, self.act_quit),
+                 "&Edit": (self.act_undo, self.act_redo, self.act_clear),
+                 "&View": (self.act_reset, self.act_sketch_view, None, self.act_axes, self.act_cloud, self.act_model),
+                 "&Sketch": (self.act_view, self.act_brush, self.act_eraser),
+                 "&Model": (self.act_retrieve, self.act_align, self.act_contours, None, self.act_cancel),
+                 "Se&ttings": (self.act_server, self.act_ask)}
+        for title, acts in menus.items():
+            _fill(self.menuBar().addMenu(title), acts)
+        main = self.addToolBar("Model")
+        main.setObjectName("model-toolbar")
+        _fill(main, (self.act_import, self.act_retrieve, self.act_align, self.act_contours, self.act_export, None,
+                     self.act_reset, self.act_sketch_view, None, self.act_axes, self.act_cloud, self.act_model))
+        tools = QToolBar("Sketch")  # on the left, as drawing tools' palettes are
+        tools.setObjectName("sketch-toolbar")
+        tools.setOrientation(Qt.Orientation.Vertical)
+        self.addToolBar(Qt.ToolBarArea.LeftToolBarArea, tools)
+        _fill(tools, (self.act_view, self.act_brush, self.act_eraser))
+        for widget in (QLabel("brush"), self.brush_spin, QLabel("eraser"), self.eraser_spin):
+            tools.addWidget(widget)
+        _fill(tools, (None, self.act_undo, self.act_redo, self.act_clear))
+        self._server_actions = (self.act_import, self.act_export, self.act_retrieve, self.act_align,
+                                self.act_contours, self.act_server)
+
+    def _spin(self, lo: int, hi: int, value: int, tip: str) -> QSpinBox:
+        spin = QSpinBox()
+        spin.setRange(lo, hi)
+        spin.setValue(min(hi, max(lo, value)))
+        spin.setSuffix(" px")
+        spin.setToolTip(tip)
+        spin.setMaximumWidth(84)
+        spin.setFocusPolicy(Qt.FocusPolicy.ClickFocus)
+        return spin
+
+    def _connect(self) -> None:
+        c, w = self.canvas, self.workflow
+        c.pin_policy = self.settings.pin_policy
+        c.view_changed.connect(self._update_camera_label)
+        c.status.connect(lambda text: self.statusBar().showMessage(text, 8000))
+        self.sketch.changed.connect(self._update_actions)
+        self.brush_spin.valueChanged.connect(self._set_brush)
+        self.eraser_spin.valueChanged.connect(self._set_eraser)
+        self.cancel_button.clicked.connect(self.runner.cancel)
+        self.runner.busy_changed.connect(self._on_busy)
+        self.runner.failed.connect(self._on_failed)
+        self.runner.cancelled.connect(lambda label: self.statusBar().showMessage(f"Cancelled: {label}", 8000))
+        self.hit_strip.chosen.connect(self.choose)
+        self.history.revert_requested.connect(self.revert)
+        w.session_changed.connect(self._on_session)
+        w.cloud_loaded.connect(self._on_cloud)
+        w.hits_ready.connect(self._on_hits)
+        w.aligned.connect(self._on_aligned)
+        w.contours_ready.connect(self._on_contours)
+        w.iterations_ready.connect(self._on_iterations)
+        w.exported.connect(lambda path, model: self.statusBar().showMessage(
+            f"Exported {model} to {path} (in the cloud's coordinates and units)", 15000))
+
+    def _restore(self) -> None:
+        geometry, state = self.settings.geometry(), self.settings.window_state()
+        if geometry is None or not self.restoreGeometry(geometry):
+            self.resize(1280, 860)
+        if state is not None:
+            self.restoreState(state)
+
+    # --- small slots ----------------------------------------------------------------------------
+    def set_mode(self, mode: str) -> None:
+        self.canvas.set_mode(mode)
+        {VIEW: self.act_view, BRUSH: self.act_brush, ERASER: self.act_eraser}[mode].setChecked(True)
+
+    def _set_brush(self, value: int) -> None:
+        self.canvas.brush_size = value
+        self.settings.brush_size = value
+
+    def _set_eraser(self, value: int) -> None:
+        self.canvas.eraser_size = value
+        self.canvas.update()
+        self.settings.eraser_size = value
+
+    def _set_pin_policy(self, ask: bool) -> None:
+        self.canvas.pin_policy = ASK if ask else PIN
+        self.settings.pin_policy = self.canvas.pin_policy
+
+    def _update_camera_label(self) -> None:
+        self.camera_label.setText(self.canvas.orbit.describe())
+
+    def _update_actions(self) -> None:
+        busy = self.runner.busy
+        for act in self._server_actions:
+            act.setEnabled(not busy)
+        w = self.workflow
+        has_session = w.session_id is not None
+        self.act_retrieve.setEnabled(not busy and not self.sketch.is_empty())
+        self.act_align.setEnabled(not busy and bool(w.hits.get(w.current)))
+        chosen = w.current in w.alignments and bool(w.alignments[w.current].model_id)
+        self.act_contours.setEnabled(not busy and chosen)
+        self.act_export.setEnabled(not busy and has_session and chosen)
+        self.act_cancel.setEnabled(busy)
+        self.history.setEnabled(not busy)
+        self.hit_strip.setEnabled(not busy)
+
+    def _on_busy(self, busy: bool, label: str) -> None:
+        self.progress.setVisible(busy)
+        self.cancel_button.setVisible(busy)
+        if busy:
+            self.banner.hide()
+            self.statusBar().showMessage(f"{label}…")
+        self._update_actions()
+
+    def _on_failed(self, label: str, message: str) -> None:
+        self.banner.show_message(f"{label} failed. {message}")
+        self.statusBar().showMessage(f"{label} failed (your sketch is unchanged)", 15000)
+
+    def show_error(self, message: str) -> None:
+        self.banner.show_message(message)
+
+    # --- the loop -------------------------------------------------------------------------------
+    def import_cloud(self, path: str | None = None) -> bool:
+        if path is None:
+            path, _ = QFileDialog.getOpenFileName(self, "Import point cloud", self.settings.last_folder, FILE_FILTER)
+            if not path:
+                return False
+        self.settings.last_folder = str(Path(path).parent)
+        return self.workflow.import_cloud(Path(path))
+
+    def retrieve(self) -> bool:
+        if self.sketch.is_empty():
+            self.show_error("Draw a sketch first: choose the Brush (B) and outline the object over the cloud.")
+            return False
+        return self.workflow.retrieve(self.sketch.view, self.sketch.to_proto(), self.canvas.sketch_seconds)
+
+    def choose(self, hit_index: int) -> bool:
+        self._chosen_hit = hit_index
+        return self.workflow.choose(hit_index)
+
+    def align(self) -> bool:
+        row = self.hit_strip.currentRow()
+        return self.choose(row if row >= 0 else max(0, self._chosen_hit))
+
+    def extract_contours(self) -> bool:
+        return self.workflow.extract_contours()
+
+    def revert(self, iteration: int) -> bool:
+        return self.workflow.revert(iteration)
+
+    def export_model(self, path: str | None = None) -> bool:
+        if path is None:
+            start = str(Path(self.settings.last_folder) / "model.obj")
+            path, chosen_filter = QFileDialog.getSaveFileName(self, "Export model", start, EXPORT_FILTER)
+            if not path:
+                return False
+            if Path(path).suffix.lower().lstrip(".") not in EXPORT_FORMATS:  # no suffix typed: the filter's
+                path += "." + next((f for f in EXPORT_FORMATS if f"*.{f}" in chosen_filter), "obj")
+        fmt = Path(path).suffix.lower().lstrip(".")
+        if fmt not in EXPORT_FORMATS:
+            self.show_error(f"Export as obj, ply or glb (not .{fmt}).")
+            return False
+        self.settings.last_folder = str(Path(path).parent)
+        return self.workflow.export(Path(path), fmt)
+
+    def ask_server(self) -> None:
+        text, ok = QInputDialog.getText(self, "Server", "Session service address (HOST:PORT):", text=self.server)
+        if ok and text.strip():
+            self.connect_to(text.strip())
+
+    def connect_to(self, server: str) -> None:
+        self.server = server
+        self.workflow.set_client(CancellableSessionClient(server, self.token, CALL_TIMEOUT_S))
+        if self.remember_server:
+            self.settings.server = server
+        self.setWindowTitle(f"cloudsketch — {server}")
+        self.info.session.setText("none (import a point cloud)")
+        self.hit_strip.clear()
+        self.history.clear()
+        self.statusBar().showMessage(f"Connected to {server}; import a point cloud to start a session", 8000)
+        self._update_actions()
+
+    # --- results --------------------------------------------------------------------------------
+    def _on_session(self, info) -> None:
+        self.info.session.setText(info.session_id[:12])
+        self.info.cloud.setText(f"{info.cloud_points} points" if info.cloud_points else "none (retrieval only)")
+        self._update_actions()
+
+    def _on_cloud(self, points, description: str) -> None:
+        self.canvas.set_cloud(points)
+        self.canvas.set_model_points(None)
+        self.canvas.set_overlay(None, None)
+        self.canvas.set_orbit(OrbitCamera())
+        self.hit_strip.clear()
+        self.history.clear()
+        self.info.set_alignment()
+        self.info.iteration.setText("-")
+        self.statusBar().showMessage(f"Imported {description}; turn it to a view that shows its shape, then sketch",
+                                     10000)
+
+    def _on_hits(self, iteration: int, hits) -> None:
+        self.hit_strip.set_hits(hits)
+        self.canvas.sketch_seconds = 0.0
+        self.info.iteration.setText(str(iteration))
+        self.statusBar().showMessage(f"{len(hits)} hits; click one to align it to the cloud", 10000)
+        self._update_actions()
+
+    def _on_aligned(self, a) -> None:
+        self.info.iteration.setText(str(a.iteration))
+        if not a.model_id:
+            self.info.set_alignment()
+            self.canvas.set_overlay(None, None)
+            self.canvas.set_model_points(None)
+            return
+        self.info.set_alignment(a.model_id, a.fitness, a.rmse)
+        self.hit_strip.mark_chosen(a.hit_index)
+        self.canvas.set_model_points(a.model_points)
+        self.canvas.set_overlay(a.overlay_png, a.view)
+        if a.view is not None:  # the overlay belongs to the sketch's view: show it there
+            self.canvas.set_orbit(a.view.orbit)
+        self.statusBar().showMessage(f"Aligned {a.model_id}: fitness {a.fitness:.3f}, RMSE {a.rmse:.4f}", 10000)
+        self._update_actions()
+
+    def _on_contours(self, strokes, view) -> None:
+        self.sketch.replace(strokes, view, "extract contours")
+        self.canvas.set_orbit(view.orbit)
+        self.act_retrieve.setText("&Retrieve again")
+        self.statusBar().showMessage(f"{len(strokes)} contour strokes replace the sketch: erase, redraw, retrieve "
+                                     "again (Undo restores your sketch)", 10000)
+
+    def _on_iterations(self, response) -> None:
+        self.history.set_iterations(response)
+        self._update_actions()
+
+    # --- lifetime -------------------------------------------------------------------------------
+    def closeEvent(self, event) -> None:
+        self.settings.save_window(self.saveGeometry(), self.saveState())
+        self.runner.cancel()
+        self.runner.wait(3000)
+        if self.workflow.client is not None:
+            self.workflow.client.close()
+        super().closeEvent(event)
+
+
+# --- command line -------------------------------------------------------------------------------
+def _token(settings: Settings, given: str | None) -> str:
+    token = given or os.environ.get("CLOUDSKETCH_TOKEN") or settings.q.value("token")
+    if not token:  # one stable token per user: their sessions stay theirs between runs
+        token = secrets.token_urlsafe(18)
+        settings.q.setValue("token", token)
+    return str(token)
+
+
+def run(server: str | None = None, embedded: bool = False, token: str | None = None,
+        settings: Settings | None = None) -> int:
+    app = QApplication.instance() or QApplication(sys.argv[:1])
+    app.setApplicationName("cloudsketch")
+    settings = settings or Settings()
+    token = _token(settings, token)
+    if embedded:
+        from clients.cli.demo import ensure_database
+        from clients.cli.up import running_stack
+
+        print("starting the services (the first run builds the demo database: a few minutes) ...", flush=True)
+        with running_stack(*ensure_database(None)) as stack:
+            window = MainWindow(stack.addresses["session"], token, settings, remember_server=False)
+            window.show()
+            return app.exec()
+    window = MainWindow(server or settings.server, token, settings)
+    window.show()
+    return app.exec()
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="cloudsketch-qt", description="The cloudsketch desktop client")
+    add_arguments(p)
+    args = p.parse_args(argv)
+    return run(args.server, args.embedded, args.token)

@@ -1,0 +1,177 @@
+"""gRPC calls off the UI thread: one job at a time on a QThreadPool, cancellable, errors in words.
+
+A job is a plain function run in a pool thread. The session client it uses sends every call as
+a gRPC future registered with the running job, so Cancel cancels the call on the wire; a result
+that arrives after Cancel (a call that had already finished) is dropped, never applied.
+"""
+from __future__ import annotations
+
+import itertools
+import threading
+from collections.abc import Callable
+
+import grpc
+from PySide6.QtCore import QObject, QRunnable, QThreadPool, Signal
+
+from clients.session_client import SessionClient
+
+_local = threading.local()
+
+# What each status means to a person at the canvas; the server's own message follows it.
+_PLAIN = {
+    grpc.StatusCode.UNAVAILABLE: "The server cannot be reached",
+    grpc.StatusCode.DEADLINE_EXCEEDED: "The server took too long to answer",
+    grpc.StatusCode.RESOURCE_EXHAUSTED: "That is more than the server accepts",
+    grpc.StatusCode.INVALID_ARGUMENT: "The server did not accept the input",
+    grpc.StatusCode.FAILED_PRECONDITION: "That step is not possible yet",
+    grpc.StatusCode.NOT_FOUND: "The server does not know it",
+    grpc.StatusCode.PERMISSION_DENIED: "That session belongs to someone else",
+    grpc.StatusCode.UNAUTHENTICATED: "The server did not accept the token",
+    grpc.StatusCode.ABORTED: "Someone else changed the session at the same time; try again",
+    grpc.StatusCode.INTERNAL: "The server failed",
+}
+
+
+def describe_error(exc: BaseException) -> str:
+    """The server's message (exc.details()) in plain words; local errors as their message."""
+    if isinstance(exc, grpc.RpcError) and hasattr(exc, "code"):
+        code, details = exc.code(), (exc.details() or "").strip()
+        lead = _PLAIN.get(code, f"The call failed ({code.name})")
+        return f"{lead}: {details}" if details else f"{lead}."
+    return str(exc) or type(exc).__name__
+
+
+class Cancelled(Exception):
+    """The job was cancelled before or during a call."""
+
+
+class Job:
+    _ids = itertools.count(1)
+
+    def __init__(self, label: str):
+        self.id, self.label = next(self._ids), label
+        self._lock = threading.Lock()
+        self._futures: list = []
+        self.cancelled = False
+
+    def attach(self, future) -> None:
+        with self._lock:
+            if self.cancelled:
+                future.cancel()
+                raise Cancelled(self.label)
+            self._futures.append(future)
+
+    def cancel(self) -> None:
+        with self._lock:
+            self.cancelled = True
+            futures, self._futures = self._futures, []
+        for f in futures:
+            f.cancel()
+
+
+class CancellableSessionClient(SessionClient):
+    """SessionClient whose calls are futures owned by the job running in this thread."""
+
+    def call(self, method: str, request, timeout: float | None = None):
+        future = getattr(self.stub, method).future(request, metadata=self.metadata, timeout=timeout or self.timeout)
+        job = getattr(_local, "job", None)
+        if job is not None:
+            job.attach(future)
+        try:
+            return future.result()
+        except grpc.FutureCancelledError:
+            raise Cancelled(method) from None
+
+
+class _Signals(QObject):
+    done = Signal(object, object)  # job, result
+    failed = Signal(object, object)  # job, exception
+
+
+class _Task(QRunnable):
+    def __init__(self, job: Job, fn: Callable, signals: _Signals):
+        super().__init__()
+        self.job, self.fn, self.signals = job, fn, signals
+
+    def run(self):
+        _local.job = self.job
+        try:
+            result = self.fn()
+        except BaseException as exc:  # noqa: BLE001 - any failure goes back to the UI thread as a message
+            self.signals.failed.emit(self.job, exc)
+        else:
+            self.signals.done.emit(self.job, result)
+        finally:
+            _local.job = None
+
+
+class Runner(QObject):
+    """Runs one job at a time; `busy_changed` drives the progress bar and the Cancel button."""
+
+    busy_changed = Signal(bool, str)  # busy, label
+    failed = Signal(str, str)  # label, message in plain words
+    cancelled = Signal(str)
+
+    def __init__(self, parent=None, pool: QThreadPool | None = None):
+        super().__init__(parent)
+        self.pool = pool or QThreadPool(self)
+        self.pool.setMaxThreadCount(2)
+        self._signals = _Signals(self)  # lives in the UI thread: its slots run there
+        self._signals.done.connect(self._on_done)
+        self._signals.failed.connect(self._on_failed)
+        self._job: Job | None = None
+        self._callbacks: dict[int, tuple] = {}
+
+    @property
+    def busy(self) -> bool:
+        return self._job is not None
+
+    @property
+    def label(self) -> str:
+        return self._job.label if self._job else ""
+
+    def start(self, label: str, fn: Callable, on_done: Callable, on_error: Callable | None = None) -> Job | None:
+        """Runs fn() in the pool; on_done(result) / on_error(message) run in the UI thread.
+        Refuses (returns None) while another job runs: the actions are disabled then anyway."""
+        if self._job is not None:
+            return None
+        job = Job(label)
+        self._job = job
+        self._callbacks[job.id] = (on_done, on_error)
+        self.busy_changed.emit(True, label)
+        self.pool.start(_Task(job, fn, self._signals))
+        return job
+
+    def cancel(self) -> None:
+        job = self._job
+        if job is None:
+            return
+        job.cancel()
+        self._finish(job)
+        self.cancelled.emit(job.label)
+
+    def _finish(self, job: Job):
+        callbacks = self._callbacks.pop(job.id, (None, None))
+        if self._job is job:
+            self._job = None
+            self.busy_changed.emit(False, "")
+        return callbacks
+
+    def _on_done(self, job: Job, result) -> None:
+        if job.cancelled:
+            return
+        on_done, _ = self._finish(job)
+        if on_done:
+            on_done(result)
+
+    def _on_failed(self, job: Job, exc: BaseException) -> None:
+        if job.cancelled or isinstance(exc, Cancelled):
+            return
+        _, on_error = self._finish(job)
+        message = describe_error(exc)
+        if on_error:
+            on_error(message)
+        self.failed.emit(job.label, message)
+
+    def wait(self, msecs: int = 30000) -> bool:
+        return self.pool.waitForDone(msecs)

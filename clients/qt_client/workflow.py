@@ -1,0 +1,220 @@
+"""The modelling loop as the window drives it: each step one background job on the Runner.
+
+Holds what the client keeps of a session: its id, the cloud's normalisation (from the server,
+so the canvas and the services agree on world space to the bit), and per iteration the view
+the sketch was drawn at, its hits with thumbnails and its overlay: the server keeps no
+thumbnails or overlays, and the client needs them to go back in the history. Results come back
+as signals in the UI thread; a failed step changes nothing here (and never touches the sketch).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PySide6.QtCore import QObject, Signal
+
+from services.core import convert, formats
+from services.core.geometry import Normalization
+
+from .camera_control import OrbitCamera
+from .cloud_io import load_points
+from .sketch_layer import SketchView, strokes_from_proto
+from .workers import Runner
+
+MODEL_POINTS = 20000  # surface samples of the aligned model drawn at views the overlay does not cover
+EXPORT_FORMATS = ("obj", "ply", "glb")
+
+
+@dataclass(frozen=True)
+class Alignment:
+    iteration: int
+    model_id: str
+    fitness: float
+    rmse: float
+    overlay_png: bytes | None
+    view: SketchView | None
+    model_points: np.ndarray | None
+    hit_index: int = -1
+
+
+class Workflow(QObject):
+    session_changed = Signal(object)  # SessionInfo
+    cloud_loaded = Signal(object, str)  # normalised (N, 3) points, description
+    hits_ready = Signal(int, object)  # iteration, [HitWithThumbnail]
+    aligned = Signal(object)  # Alignment
+    contours_ready = Signal(object, object)  # [Stroke], SketchView
+    iterations_ready = Signal(object)  # ListIterationsResponse
+    exported = Signal(str, str)  # path, model id
+
+    def __init__(self, runner: Runner, client, mesh_samples: int = 5000, k: int = 10, parent=None):
+        super().__init__(parent)
+        self.runner, self.client, self.mesh_samples, self.k = runner, client, mesh_samples, k
+        self.reset()
+
+    def reset(self) -> None:
+        self.session_id: str | None = None
+        self.norm: Normalization | None = None
+        self.views: dict[int, SketchView] = {}
+        self.hits: dict[int, list] = {}
+        self.alignments: dict[int, Alignment] = {}
+        self.current = -1
+
+    def set_client(self, client) -> None:
+        """Another server: the session lived on the old one."""
+        old, self.client = self.client, client
+        if old is not None:
+            old.close()
+        self.reset()
+
+    # --- helpers ------------------------------------------------------------------------------
+    @staticmethod
+    def _model_points(client, sid: str, norm: Normalization | None) -> np.ndarray | None:
+        """The current iteration's aligned model as surface points in normalised space (job thread):
+        Export gives it in the cloud's own units, the normalisation brings it to the canvas."""
+        if norm is None:
+            return None  # retrieval-only: the model is not placed in any cloud's frame
+        import trimesh
+
+        mesh = formats.load_mesh(client.export(sid, "ply").mesh.data, fmt="ply")
+        points, _ = trimesh.sample.sample_surface(mesh, MODEL_POINTS, seed=0)
+        return norm.apply(points)
+
+    def _view_of(self, record) -> SketchView:
+        if record.index in self.views:
+            return self.views[record.index]
+        cam = convert.camera_from_proto(record.camera)
+        return SketchView(OrbitCamera.from_camera(cam), cam.width, cam.height)
+
+    def _start(self, label: str, fn, on_done) -> bool:
+        return self.runner.start(label, fn, on_done) is not None
+
+    # --- steps --------------------------------------------------------------------------------
+    def import_cloud(self, path: Path) -> bool:
+        client, old = self.client, self.session_id
+
+        def job():
+            points, description = load_points(path, self.mesh_samples)
+            info = client.create(formats.export_point_cloud(points, "f32"), "f32")
+            if old:  # the replaced session is no use to anyone: best effort, never fatal
+                try:
+                    client.delete(old)
+                except Exception:  # noqa: BLE001
+                    pass
+            return points, description, info
+
+        def done(result):
+            points, description, info = result
+            self.reset()
+            self.session_id = info.session_id
+            self.norm = Normalization(center=tuple(convert.vec3_from_proto(info.cloud_center).tolist()),
+                                      scale=info.cloud_scale)
+            self.cloud_loaded.emit(self.norm.apply(points), description)
+            self.session_changed.emit(info)
+
+        return self._start(f"Importing {Path(path).name}", job, done)
+
+    def retrieve(self, view: SketchView, strokes, sketch_seconds: float = 0.0) -> bool:
+        client, sid = self.client, self.session_id
+
+        def job():
+            info = None
+            session = sid
+            if session is None:  # no cloud yet: a retrieval-only session
+                info = client.create()
+                session = info.session_id
+            resp = client.submit_sketch(session, view.camera(), strokes=strokes, k=self.k,
+                                        sketch_seconds=sketch_seconds)
+            return info, resp, client.iterations(session)
+
+        def done(result):
+            info, resp, iterations = result
+            if info is not None:
+                self.session_id = info.session_id
+                self.session_changed.emit(info)
+            self.current = resp.iteration
+            self.views[resp.iteration] = view
+            self.hits[resp.iteration] = list(resp.hits)
+            self.hits_ready.emit(resp.iteration, list(resp.hits))
+            self.iterations_ready.emit(iterations)
+
+        return self._start("Retrieving", job, done)
+
+    def choose(self, hit_index: int) -> bool:
+        client, sid, norm = self.client, self.session_id, self.norm
+
+        def job():
+            resp = client.choose(sid, hit_index)
+            return resp, self._model_points(client, sid, norm), client.iterations(sid)
+
+        def done(result):
+            resp, points, iterations = result
+            self.current = resp.iteration
+            record = iterations.iterations[resp.iteration]
+            alignment = Alignment(resp.iteration, resp.model_id, resp.fitness, resp.inlier_rmse,
+                                  resp.overlay_after.data or None, self._view_of(record), points, hit_index)
+            self.alignments[resp.iteration] = alignment
+            self.aligned.emit(alignment)
+            self.iterations_ready.emit(iterations)
+
+        return self._start("Aligning (ICP)", job, done)
+
+    def extract_contours(self) -> bool:
+        client, sid = self.client, self.session_id
+
+        def job():
+            return client.contours(sid), client.iterations(sid)
+
+        def done(result):
+            resp, iterations = result
+            view = self._view_of(iterations.iterations[iterations.current_iteration])
+            if (resp.strokes.width, resp.strokes.height) != (view.width, view.height):
+                view = SketchView(view.orbit, resp.strokes.width, resp.strokes.height)
+            self.contours_ready.emit(strokes_from_proto(resp.strokes), view)
+            self.iterations_ready.emit(iterations)
+
+        return self._start("Extracting contours", job, done)
+
+    def revert(self, iteration: int) -> bool:
+        client, sid, norm = self.client, self.session_id, self.norm
+
+        def job():
+            client.revert(sid, iteration)
+            iterations = client.iterations(sid)
+            record = iterations.iterations[iteration]
+            points = self._model_points(client, sid, norm) if record.chosen_model_id else None
+            return iterations, points
+
+        def done(result):
+            iterations, points = result
+            self.current = iteration
+            record = iterations.iterations[iteration]
+            if iteration not in self.hits:  # an iteration from before this window: no thumbnails
+                from cloudsketch.v1 import session_pb2
+
+                self.hits[iteration] = [session_pb2.HitWithThumbnail(hit=h) for h in record.hits]
+            self.hits_ready.emit(iteration, self.hits[iteration])
+            old = self.alignments.get(iteration)
+            if record.chosen_model_id:
+                same = old is not None and old.model_id == record.chosen_model_id
+                self.alignments[iteration] = Alignment(
+                    iteration, record.chosen_model_id, record.fitness, record.inlier_rmse,
+                    old.overlay_png if same else None, self._view_of(record), points, old.hit_index if same else -1)
+                self.aligned.emit(self.alignments[iteration])
+            else:
+                self.aligned.emit(Alignment(iteration, "", 0.0, 0.0, None, self._view_of(record), None))
+            self.iterations_ready.emit(iterations)
+
+        return self._start(f"Going back to iteration {iteration}", job, done)
+
+    def export(self, path: Path, fmt: str) -> bool:
+        client, sid = self.client, self.session_id
+        if fmt not in EXPORT_FORMATS:
+            raise ValueError(f"export format must be one of {', '.join(EXPORT_FORMATS)}, got {fmt!r}")
+
+        def job():
+            resp = client.export(sid, fmt)
+            Path(path).write_bytes(resp.mesh.data)
+            return str(path), resp.model_id
+
+        return self._start("Exporting", job, lambda r: self.exported.emit(*r))
