@@ -116,7 +116,10 @@ def _to_trimesh(o3d_mesh) -> trimesh.Trimesh:
 def _poisson(pcd, params: ReconstructionParams):
     import open3d as o3d
 
-    mesh, densities = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=params.poisson_depth)
+    # One thread: the multi-threaded solver's sums vary run to run (vertices move ~1e-7, which can
+    # move the density crop); on one thread the same cloud always gives the same mesh.
+    mesh, densities = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
+        pcd, depth=params.poisson_depth, n_threads=1)
     dens = np.asarray(densities)
     if params.density_quantile > 0 and len(dens):
         mesh.remove_vertices_by_mask(dens < np.quantile(dens, params.density_quantile))

@@ -37,6 +37,15 @@ def _up(args) -> int:
     return run_up(args)
 
 
+EVALUATIONS = {"retrieval": "bench.eval_retrieval", "reconstruction": "bench.reconstruction"}
+
+
+def _eval(args) -> int:
+    import importlib
+
+    return importlib.import_module(EVALUATIONS[args.what]).main(args.options) or 0
+
+
 def _demo(args) -> int:
     from .demo import run_demo
 
@@ -93,6 +102,12 @@ def build_parser() -> argparse.ArgumentParser:
     from .session_cmd import add_parser as add_session_parser
 
     add_session_parser(sub)
+
+    ev = sub.add_parser("eval", help="measure retrieval or the reconstruction baseline (bench/); "
+                                     "`cloudsketch eval retrieval --help` lists the options")
+    ev.add_argument("what", choices=sorted(EVALUATIONS))
+    ev.add_argument("options", nargs=argparse.REMAINDER, help="passed to the evaluation")
+    ev.set_defaults(func=_eval)
 
     d = sub.add_parser("demo", help="build a small database, sketch, retrieve, align: the whole loop")
     d.add_argument("--out", type=Path, default=Path("out/demo"))
