@@ -34,7 +34,7 @@ def machine() -> str:
         pass
     load = os.getloadavg()[0]  # other work on the machine inflates every time below
     return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}; "
-            f"load average {load:.1f} when the run started")
+            f"load average {load:.1f} when the run started")  # the run's end adds its own
 
 
 def percentile(values, q) -> float:
@@ -133,7 +133,8 @@ def main(argv=None) -> int:
     print(json.dumps(r))
     body = f"""## Core services (issue 2)
 
-Machine: {host}. Command: `python -m bench.core_bench` ({time.strftime('%Y-%m-%d')}).
+Machine: {host}, {os.getloadavg()[0]:.1f} when it ended.
+Command: `python -m bench.core_bench` ({time.strftime('%Y-%m-%d')}).
 Data: psb_watertight, the paper's classes {', '.join(PAPER_CLASSES)} ({r['models']} meshes) x {r['views']} views,
 descriptor galif-bof (1000 words), backend faiss-flat, {r['workers']} render processes.
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -97,7 +98,8 @@ def main(argv=None) -> int:
     rows = "\n".join(f"| {s} | {r['p50_ms'][s]} | {r['p95_ms'][s]} |" for s in STEPS)
     body = f"""## The modelling loop (issue 3)
 
-Machine: {host}. Command: `python -m bench.loop_bench --sessions {args.sessions}` ({time.strftime('%Y-%m-%d')}).
+Machine: {host}, {os.getloadavg()[0]:.1f} when it ended.
+Command: `python -m bench.loop_bench --sessions {args.sessions}` ({time.strftime('%Y-%m-%d')}).
 Data: the demo's parametric database (30 models, 5 classes, 102 views, galif-bof); each session a fresh
 2,000-point scan (1% noise, 20% cap cut, random pose and scale) of a random model; the session store is
 a private redis-server; times at the client over loopback gRPC.

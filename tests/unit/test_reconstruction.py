@@ -110,3 +110,17 @@ def test_evaluate_baselines_and_cli(tmp_path, capsys):
     saved = json.loads(out.read_text())
     assert saved["config"]["n_points"] == 600 and "machine" in saved and saved["command"].startswith("python -m")
     assert "ball-pivoting" in capsys.readouterr().out
+
+
+def test_render_cases_draws_one_row_per_model(tmp_path, renderer):
+    import cv2
+
+    from bench.reconstruction import Picture, render_cases
+
+    store = _tiny_store(tmp_path / "models")
+    out = render_cases(["Blob/1", "Blob/2"], tmp_path / "cases.png", store, n_points=600,
+                       picture=Picture(tile=96), renderer=renderer)
+    img = cv2.imread(str(out))
+    assert img.shape == (2 * 100, 4 * 100, 3)  # 2 rows x 4 tiles, each with a 2-px frame
+    tiles = img.reshape(2, 100, 4, 100, 3)[:, 2:-2, :, 2:-2]
+    assert (tiles.reshape(2, 96, 4, 96 * 3).min(axis=(1, 3)) < 200).all()  # every tile shows something
