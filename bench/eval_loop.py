@@ -1,0 +1,313 @@
+"""The modelling loop as the paper's user study (its Table 1), with a simulated user.
+
+    python -m bench.eval_loop --models DIR --index DIR --regime in-database|leave-one-out \
+        [--classes Cup,Chair,Table,Vase,FourLeg] [--limit N] [--seed S] [--out results.json]
+
+Everything goes through the real services (clients.cli.up.running_stack: render, retrieval,
+align and session over gRPC, session state in a private redis-server). For each target mesh:
+
+1. a scan: make_scan (2,000 points, Gaussian noise 0.01, a 20% cap cut away, a random rigid pose
+   and scale, all from the target's seed); CreateSession with it;
+2. the user's view (clients.cli.demo.user_camera) and sketch: doodle() of the true mesh's line
+   drawing from that view;
+3. SubmitSketch; the user takes the top hit; ChooseModel (ICP);
+4. if the chosen model is wrong, ExtractContours, edit them toward the target
+   (clients.cli.demo.edit_contours with the user's own sketch) and SubmitSketch again, up to
+   `max_sketches` (5) sketches in all.
+
+"Wrong" depends on the regime:
+- in-database (the paper's setting): the chosen model is not the target itself;
+- leave-one-out: the chosen model is not of the target's class. The target must not be
+  retrievable, and building an index per target is too slow, so the user asks for k + 1 hits and
+  takes the first hit that is not the target (ChooseModel's hit_index). The index's vocabulary
+  and idf weights were still trained with the target's views in them: a slightly optimistic
+  leave-one-out.
+
+Figures, per run (Table 1 of the paper plus the issue's):
+- times of sketching: SubmitSketch calls per target (min / max / mean / std); a target that never
+  succeeds counts max_sketches;
+- sketch similarity: the final chosen hit's score (cosine similarity of its best view);
+- ICP error: the final ChooseModel's inlier RMSE, in the cloud's normalised frame (the cloud
+  centred and scaled to the unit bounding sphere, radius 1), i.e. unit-sphere units;
+- success rate within max_sketches;
+- the final model's Chamfer distance (and F-score at 0.02, watertightness) to the true mesh, both
+  in the cloud's normalised frame: the true (normalised) mesh placed by the scan's true transform,
+  the final model (the model store's normalised mesh) placed by the pose ListIterations reports
+  for the session's current iteration. Chamfer: bench.geometry_metrics (exact point-to-surface,
+  mean of the two directed means).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+REGIMES = ("in-database", "leave-one-out")
+PAPER_CLASSES = ("Cup", "Chair", "Table", "Vase", "FourLeg")
+TOKEN = "eval-loop-user"
+PAPER = {"times_mean": 1.67, "icp_error_mean": 0.0537}
+TARGETS = {"in-database": {"success_rate": 0.95, "times_mean": 1.5, "icp_error_mean": 0.03},
+           "leave-one-out": {"success_rate": 0.90}}
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    regime: str = "in-database"
+    max_sketches: int = 5
+    n_points: int = 2000
+    noise: float = 0.01
+    cap_fraction: float = 0.2
+    k: int = 5  # hits shown to the user per sketch (leave-one-out asks for k + 1)
+    chamfer_samples: int = 10000
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.regime not in REGIMES:
+            raise ValueError(f"regime must be one of {', '.join(REGIMES)}, got {self.regime!r}")
+        if self.max_sketches < 1:
+            raise ValueError(f"max_sketches must be >= 1, got {self.max_sketches}")
+        if self.k < 1:
+            raise ValueError(f"k must be >= 1, got {self.k}")
+
+
+def select_targets(entries, classes, limit: int | None, seed: int) -> list:
+    """Deterministic targets: each class's models in a seeded order, interleaved class by class,
+    so that the first `limit` hold about limit / len(classes) of each class."""
+    rng = np.random.default_rng(seed)
+    per_class = []
+    for cls in classes:
+        members = [e for e in entries if e.category == cls]
+        if not members:
+            raise SystemExit(f"no models of class {cls!r} in the model store")
+        per_class.append([members[i] for i in rng.permutation(len(members))])
+    out = [group[i] for i in range(max(map(len, per_class))) for group in per_class if i < len(group)]
+    return out[:limit] if limit else out
+
+
+def pick_hit(hits, target_id: str, regime: str) -> int | None:
+    """The user's choice: the top hit; in leave-one-out the top hit that is not the target."""
+    for i, h in enumerate(hits):
+        if regime == "in-database" or h.hit.model_id != target_id:
+            return i
+    return None
+
+
+def is_success(model_id: str, category: str, target, regime: str) -> bool:
+    return model_id == target.id if regime == "in-database" else category == target.category
+
+
+class _TruthDrawer:
+    """The true mesh's line drawing from the user's view, with one renderer for the whole run."""
+
+    def __init__(self):
+        from services.render.pyrender_renderer import PyrenderRenderer
+
+        self.renderer = PyrenderRenderer()
+
+    def __call__(self, mesh, pose, camera) -> np.ndarray:
+        from services.render.line_drawing import draw
+
+        return draw(self.renderer, mesh, camera, pose)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+def run_target(client, store, draw_truth, target, settings: LoopSettings, target_seed: int) -> dict:
+    """One simulated user session on one target -> its record (JSON-ready)."""
+    from bench.geometry_metrics import compare
+    from clients.cli.demo import edit_contours, user_camera
+    from clients.cli.simulate import doodle, make_scan
+    from services.core import convert, formats
+    from services.core.geometry import Normalization
+
+    t0 = time.perf_counter()
+    truth, _ = store.load(target.id)
+    scan = make_scan(truth, n_points=settings.n_points, noise=settings.noise, cap_fraction=settings.cap_fraction,
+                     seed=target_seed)
+    info = client.create(formats.export_point_cloud(scan.points, "ply"), "ply")
+    sid = info.session_id
+    # The session's own normalisation of the cloud defines the frame everything is measured in.
+    cloud_norm = Normalization(center=(info.cloud_center.x, info.cloud_center.y, info.cloud_center.z),
+                               scale=info.cloud_scale)
+    camera, true_pose = user_camera(scan, cloud_norm)
+    sketch = doodle(draw_truth(scan.mesh, true_pose, camera), seed=target_seed)
+    k = settings.k + (1 if settings.regime == "leave-one-out" else 0)
+    steps, current, success = [], sketch, False
+    try:
+        for attempt in range(1, settings.max_sketches + 1):
+            hits = client.submit_sketch(sid, camera, png=formats.encode_png(current), k=k).hits
+            idx = pick_hit(hits, target.id, settings.regime)
+            if idx is None:
+                raise RuntimeError(f"no usable hit for {target.id} (k={k})")
+            chosen = client.choose(sid, idx)
+            hit = hits[idx].hit
+            ranks = [i for i, h in enumerate(hits) if h.hit.model_id == target.id]
+            success = is_success(chosen.model_id, hit.category, target, settings.regime)
+            steps.append({"sketch": attempt, "hit_index": idx, "model_id": chosen.model_id, "category": hit.category,
+                          "score": float(hit.score), "fitness": float(chosen.fitness),
+                          "icp_rmse": float(chosen.inlier_rmse),
+                          "target_rank": ranks[0] if ranks else None})
+            if success or attempt == settings.max_sketches:
+                break
+            current = edit_contours(client.contours(sid), sketch, seed=target_seed + attempt)
+        listing = client.iterations(sid)
+        final_it = listing.iterations[listing.current_iteration]
+        pose = convert.matrix_from_proto(final_it.pose)
+        final_mesh, _ = store.load(final_it.chosen_model_id)
+        final_mesh.apply_transform(pose)
+        truth_placed = scan.mesh.copy()
+        truth_placed.apply_transform(true_pose)
+        cmp = compare(final_mesh, truth_placed, n=settings.chamfer_samples, seed=target_seed)
+    finally:
+        client.delete(sid)
+    return {"target": target.id, "class": target.category, "seed": target_seed, "success": success,
+            "times_of_sketching": len(steps), "final_model": final_it.chosen_model_id,
+            "final_class": steps[-1]["category"], "sketch_similarity": float(final_it.chosen_score),
+            "icp_error": float(final_it.inlier_rmse), "icp_fitness": float(final_it.fitness),
+            "chamfer": cmp.chamfer, "f_score": cmp.f_score, "watertight": cmp.watertight,
+            "steps": steps, "wall_s": round(time.perf_counter() - t0, 2)}
+
+
+def _stats(values) -> dict:
+    v = np.asarray(list(values), dtype=float)
+    if not len(v):
+        return {"n": 0}
+    return {"n": int(len(v)), "min": float(v.min()), "max": float(v.max()), "mean": float(v.mean()),
+            "std": float(v.std()), "median": float(np.median(v))}
+
+
+def summarize(records: list[dict], settings: LoopSettings) -> dict:
+    ok = [r for r in records if r["success"]]
+    by_class = {}
+    for r in records:
+        c = by_class.setdefault(r["class"], {"n": 0, "success": 0})
+        c["n"] += 1
+        c["success"] += int(r["success"])
+    def share(flags) -> float:
+        flags = list(flags)
+        return float(np.mean(flags)) if flags else 0.0
+
+    summary = {"targets": len(records),
+               "success_rate": share(r["success"] for r in records),
+               "right_class_rate": share(r["final_class"] == r["class"] for r in records),
+               "first_sketch_success_rate": share(r["success"] and r["times_of_sketching"] == 1 for r in records),
+               "times_of_sketching": _stats(r["times_of_sketching"] for r in records),
+               "times_of_sketching_successful": _stats(r["times_of_sketching"] for r in ok),
+               "sketch_similarity": _stats(r["sketch_similarity"] for r in records),
+               "icp_error": _stats(r["icp_error"] for r in records),
+               "icp_error_successful": _stats(r["icp_error"] for r in ok),
+               "chamfer": _stats(r["chamfer"] for r in records),
+               "chamfer_successful": _stats(r["chamfer"] for r in ok),
+               "f_score": _stats(r["f_score"] for r in records),
+               "per_class_success": {c: v["success"] / v["n"] for c, v in by_class.items()}}
+    t = TARGETS[settings.regime]
+    checks = {"success_rate": summary["success_rate"] >= t["success_rate"]}
+    if "times_mean" in t:
+        checks["times_mean"] = summary["times_of_sketching"].get("mean", np.inf) <= t["times_mean"]
+        checks["icp_error_mean"] = summary["icp_error"].get("mean", np.inf) <= t["icp_error_mean"]
+    summary["targets_met"] = checks
+    return summary
+
+
+def run_loop(models: Path, index: Path, settings: LoopSettings, classes=PAPER_CLASSES, limit: int | None = None,
+             config_path=None, progress=print) -> dict:
+    """Run the simulated user on every selected target through a fresh stack -> the results dict."""
+    from clients.cli.up import running_stack
+    from clients.session_client import SessionClient
+    from services.core.model_store import ModelStore
+
+    store = ModelStore(models)
+    targets = select_targets(store.list_models(), classes, limit, settings.seed)
+    records = []
+    start = time.perf_counter()
+    draw_truth = _TruthDrawer()
+    try:
+        with running_stack(models, index, config_path) as stack, \
+                SessionClient(stack.addresses["session"], TOKEN) as client:
+            for i, target in enumerate(targets):
+                rec = run_target(client, store, draw_truth, target, settings, settings.seed * 100_003 + i)
+                records.append(rec)
+                if progress:
+                    progress(f"[{i + 1}/{len(targets)}] {rec['target']:<14} -> {rec['final_model']:<14} "
+                             f"sketches {rec['times_of_sketching']} {'ok ' if rec['success'] else 'FAIL'} "
+                             f"score {rec['sketch_similarity']:.3f} icp {rec['icp_error']:.4f} "
+                             f"chamfer {rec['chamfer']:.4f} ({rec['wall_s']:.1f} s)")
+    finally:
+        draw_truth.close()
+    return {"settings": asdict(settings), "classes": list(classes), "limit": limit,
+            "models": str(models), "index": str(index),
+            "units": "ICP error and Chamfer in the cloud's normalised frame (unit bounding sphere, radius 1)",
+            "machine": {"platform": platform.platform(), "python": platform.python_version()},
+            "wall_s": round(time.perf_counter() - start, 1),
+            "summary": summarize(records, settings), "paper": PAPER, "issue_targets": TARGETS[settings.regime],
+            "records": records}
+
+
+def format_table(results: dict) -> str:
+    s, regime = results["summary"], results["settings"]["regime"]
+    t = TARGETS[regime]
+
+    def row(name, st, fmt="{:.4f}", target="", paper=""):
+        if not st.get("n"):
+            return f"{name:<34}{'-':>8}"
+        vals = "".join(f"{fmt.format(st[key]):>9}" for key in ("min", "max", "mean", "std"))
+        return f"{name:<34}{vals}{target:>12}{paper:>9}"
+
+    lines = [f"loop evaluation, regime {regime}: {s['targets']} targets, seed {results['settings']['seed']}, "
+             f"up to {results['settings']['max_sketches']} sketches, {results['wall_s']} s",
+             f"{'':<34}{'min':>9}{'max':>9}{'mean':>9}{'std':>9}{'target':>12}{'paper':>9}",
+             row("times of sketching", s["times_of_sketching"], "{:.2f}",
+                 f"<= {t['times_mean']}" if "times_mean" in t else "", str(PAPER["times_mean"])),
+             row("  (successful targets)", s["times_of_sketching_successful"], "{:.2f}"),
+             row("sketch similarity (chosen hit)", s["sketch_similarity"]),
+             row("ICP error (inlier RMSE, unit sph.)", s["icp_error"], "{:.4f}",
+                 f"<= {t['icp_error_mean']}" if "icp_error_mean" in t else "", str(PAPER["icp_error_mean"])),
+             row("Chamfer to true mesh (unit sph.)", s["chamfer"]),
+             row("  (successful targets)", s["chamfer_successful"]),
+             row("F-score @0.02", s["f_score"], "{:.3f}"),
+             f"{'success within ' + str(results['settings']['max_sketches']) + ' sketches':<34}"
+             f"{s['success_rate'] * 100:>8.1f}%{'>= ' + str(int(t['success_rate'] * 100)) + '%':>39}",
+             f"{'right class (final model)':<34}{s['right_class_rate'] * 100:>8.1f}%",
+             f"{'success with the first sketch':<34}{s['first_sketch_success_rate'] * 100:>8.1f}%",
+             "per class success: " + ", ".join(f"{c} {v * 100:.0f}%" for c, v in s["per_class_success"].items()),
+             "targets met: " + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in s["targets_met"].items())]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bench.eval_loop", description=__doc__.split("\n\n")[0])
+    p.add_argument("--models", type=Path, required=True, help="model store folder (<Class>/<model>.<ext>)")
+    p.add_argument("--index", type=Path, required=True, help="the index of exactly those models")
+    p.add_argument("--regime", choices=REGIMES, default="in-database")
+    p.add_argument("--classes", default=",".join(PAPER_CLASSES), help="comma-separated target classes")
+    p.add_argument("--limit", type=int, default=None, help="at most N targets (interleaved by class)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--points", type=int, default=2000)
+    p.add_argument("--max-sketches", type=int, default=5)
+    p.add_argument("--k", type=int, default=5)
+    p.add_argument("--config", default=None, help="TOML config for the services")
+    p.add_argument("--out", type=Path, default=None, help="write the results (every target's record) as JSON")
+    args = p.parse_args(argv)
+    settings = LoopSettings(regime=args.regime, max_sketches=args.max_sketches, n_points=args.points, k=args.k,
+                            seed=args.seed)
+    classes = [c.strip() for c in args.classes.split(",") if c.strip()]
+    results = run_loop(args.models, args.index, settings, classes, args.limit, args.config,
+                       progress=lambda m: print(m, flush=True))
+    results["command"] = "python -m bench.eval_loop " + " ".join(sys.argv[1:] if argv is None else argv)
+    print(format_table(results))
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(results, indent=2))
+        print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
