@@ -115,3 +115,13 @@ def test_bad_input(sphere):
         chamfer_distance(sphere.vertices, sphere)
     with pytest.raises(ValueError):
         chamfer_distance(sphere, sphere, n=0)
+
+
+def test_sample_to_sample_distances_are_biased_upwards(sphere):
+    big = _scaled(sphere, 1.1)
+    exact = chamfer_distance(sphere, big, n=4000)
+    nearest_sample = chamfer_distance(sphere, big, n=4000, distance="samples")
+    assert nearest_sample > exact + 1e-3  # half a sample spacing (~0.03 at n = 4000) on top of 0.1
+    assert chamfer_distance(sphere, sphere, n=4000, distance="samples") > 5e-3
+    with pytest.raises(ValueError, match="distance"):
+        chamfer_distance(sphere, big, distance="hausdorff")

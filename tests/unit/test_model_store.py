@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import threading
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,8 +10,8 @@ import trimesh
 from services.core.formats import export_mesh
 from services.core.limits import InvalidInput, LimitExceeded, Limits
 from services.core.model_store import ModelEntry, ModelExists, ModelNotFound, ModelStore
+from tests.conftest import PSB  # one place knows where the shared data lives
 
-PSB = Path(__file__).parents[2].parent / "shared/data/psb_watertight"
 BAD_IDS = ["../etc/passwd", "Chair/../../x", "Chair/..", "../Chair", "Chair", "", "/Chair/101",
            "Chair/101/x", "Chair\\101", "Ch air/101", "Chair/.hidden", "Chair/", "Chair/a\x00b"]
 
