@@ -24,7 +24,7 @@ from services.core.views import view_set as make_view_set
 from services.retrieval.backend import IndexBackend
 from services.retrieval.config import RetrievalConfig
 from services.retrieval.descriptor import Descriptor
-from services.retrieval.index import SketchIndex
+from services.retrieval.index import ModelDrawings, SketchIndex, descriptor_input, fit_and_index
 
 log = logging.getLogger("cloudsketch.index")
 
@@ -40,10 +40,6 @@ class BuildSpec:
     directions: np.ndarray
     camera_kw: dict
     line_mode: str
-
-
-def _uses_local_features(desc) -> bool:
-    return all(hasattr(desc, m) for m in ("local_features", "fit_from_features", "encode_many"))
 
 
 def make_descriptor(name: str, **kw) -> Descriptor:
@@ -74,15 +70,12 @@ def model_drawings(renderer, mesh, directions, camera_kw: dict, line_mode: str) 
 def _process_model(job: tuple[int, Path]) -> tuple[int, list]:
     from services.core.formats import load_mesh
     from services.core.geometry import normalize_mesh
-    from services.retrieval.galif import compact_features
 
     position, path = job
     spec, desc = _worker["spec"], _worker["descriptor"]
     mesh, _ = normalize_mesh(load_mesh(path))
     drawings = model_drawings(_worker["renderer"], mesh, spec.directions, spec.camera_kw, spec.line_mode)
-    if _uses_local_features(desc):
-        return position, [compact_features(desc.local_features(img)) for img in drawings]
-    return position, drawings
+    return position, [descriptor_input(desc, img) for img in drawings]
 
 
 def build_index(models: Path, out: Path, descriptor: str | None = None, backend: str | None = None,
@@ -110,16 +103,10 @@ def build_index(models: Path, out: Path, descriptor: str | None = None, backend:
 
     desc = make_descriptor(descriptor, **desc_kw)
     backend_obj = plugins.create("cloudsketch.index_backends", backend or cfg.backend, IndexBackend, desc.dim)
-    index = SketchIndex.create(desc, backend_obj, view_set, {**spec.camera_kw, "line_mode": spec.line_mode})
     start = time.perf_counter()
-    if _uses_local_features(desc):
-        desc.fit_from_features([f for feats in per_model for f in feats])
-        encode = desc.encode_many
-    else:
-        desc.fit([d for drawings in per_model for d in drawings])
-        encode = lambda drawings: np.stack([desc.compute(d) for d in drawings])  # noqa: E731
-    for entry, data in zip(entries, per_model, strict=True):
-        index.add_encoded(entry.id, entry.category, str(entry.path), encode(data), spec.directions)
+    metas = [ModelDrawings(e.id, e.category, str(e.path), (), spec.directions) for e in entries]
+    index = fit_and_index(desc, backend_obj, metas, per_model, view_set,
+                          {**spec.camera_kw, "line_mode": spec.line_mode})
     trained = time.perf_counter() - start
     index.save(out)
     log.info("indexed %d models x %d views: render+features %.1f s, train+encode %.1f s",

@@ -447,32 +447,44 @@ def _requested_descriptor(directory: Path, manifest: dict, factory: DescriptorFa
     return descriptor
 
 
-def build_index(descriptor: Descriptor, backend: IndexBackend, models: Iterable[ModelDrawings],
-                view_set_name: str, camera_params: dict | None = None, workers: int = 1) -> SketchIndex:
-    """Fit the descriptor on all drawings of `models`, then index them.
+def uses_local_features(descriptor: Descriptor) -> bool:
+    """Descriptors that learn from local features (galif-bof) are built in two stages, so each
+    drawing's features are computed once (in parallel workers, kept compact until the fit)."""
+    return all(hasattr(descriptor, a) for a in ("local_features", "fit_from_features", "encode_many"))
 
-    A descriptor with local_features / fit_from_features / encode_many (galif-bof) has its local
-    features computed once per drawing and kept (compactly) until the fit; another descriptor is
-    fitted on the drawings themselves, which are then all kept in memory.
-    """
-    models = list(models)
+
+def descriptor_input(descriptor: Descriptor, drawing: np.ndarray):
+    """What the fit needs of one database drawing: its compact local features, or the drawing."""
+    if uses_local_features(descriptor):
+        return getattr(descriptor, "compact", lambda f: f)(descriptor.local_features(drawing))
+    return drawing
+
+
+def fit_and_index(descriptor: Descriptor, backend: IndexBackend, models: Sequence[ModelDrawings],
+                  inputs: Sequence[Sequence], view_set_name: str, camera_params: dict | None = None) -> SketchIndex:
+    """Fit the descriptor on every model's descriptor_input()s (one list per model), then index them."""
     if not models:
         raise ValueError("build_index: no models")
     index = SketchIndex.create(descriptor, backend, view_set_name, camera_params)
-    if all(hasattr(descriptor, a) for a in ("local_features", "fit_from_features", "encode_many")):
-        pack = getattr(descriptor, "compact", lambda f: f)
-        with ThreadPoolExecutor(max(1, workers)) as pool:  # FFTs and OpenCV release the GIL
-            per_model = [list(pool.map(lambda d: pack(descriptor.local_features(d)), m.drawings))
-                         for m in models]
-        descriptor.fit_from_features([f for feats in per_model for f in feats])
-        for m, feats in zip(models, per_model, strict=True):
-            index.add_encoded(m.model_id, m.category, m.source, descriptor.encode_many(feats),
-                              m.directions, m.faces)
+    flat = [x for per_model in inputs for x in per_model]
+    if uses_local_features(descriptor):
+        descriptor.fit_from_features(flat)
+        encode = descriptor.encode_many
     else:
-        descriptor.fit([d for m in models for d in m.drawings])
-        for m in models:
-            index.add_model(m.model_id, m.category, m.source, m.drawings, m.directions, m.faces)
+        descriptor.fit(flat)
+        encode = lambda drawings: np.stack([descriptor.compute(d) for d in drawings])  # noqa: E731
+    for m, data in zip(models, inputs, strict=True):
+        index.add_encoded(m.model_id, m.category, m.source, encode(data), m.directions, m.faces)
     return index
+
+
+def build_index(descriptor: Descriptor, backend: IndexBackend, models: Iterable[ModelDrawings],
+                view_set_name: str, camera_params: dict | None = None, workers: int = 1) -> SketchIndex:
+    """Fit the descriptor on all drawings of `models` (in memory), then index them."""
+    models = list(models)
+    with ThreadPoolExecutor(max(1, workers)) as pool:  # FFTs and OpenCV release the GIL
+        inputs = [list(pool.map(lambda d: descriptor_input(descriptor, d), m.drawings)) for m in models]
+    return fit_and_index(descriptor, backend, models, inputs, view_set_name, camera_params)
 
 
 def _unit_directions(directions, model_id: str) -> np.ndarray:
