@@ -37,7 +37,8 @@ def _up(args) -> int:
     return run_up(args)
 
 
-EVALUATIONS = {"retrieval": "bench.eval_retrieval", "reconstruction": "bench.reconstruction"}
+EVALUATIONS = {"retrieval": "bench.eval_retrieval", "reconstruction": "bench.reconstruction",
+               "loop": "bench.eval_loop"}
 
 
 def _eval(args) -> int:
@@ -103,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_session_parser(sub)
 
-    ev = sub.add_parser("eval", help="measure retrieval or the reconstruction baseline (bench/); "
+    ev = sub.add_parser("eval", help="measure retrieval, the loop or the reconstruction baseline (bench/); "
                                      "`cloudsketch eval retrieval --help` lists the options")
     ev.add_argument("what", choices=sorted(EVALUATIONS))
     ev.add_argument("options", nargs=argparse.REMAINDER, help="passed to the evaluation")
