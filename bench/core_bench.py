@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
 import sys
 import tempfile
@@ -19,22 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .report import machine, write_section
+
 PAPER_CLASSES = ("Cup", "Chair", "Table", "Vase", "FourLeg")
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = os.getloadavg()[0]  # other work on the machine inflates every time below
-    return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}; "
-            f"load average {load:.1f} when the run started")  # the run's end adds its own
 
 
 def percentile(values, q) -> float:
@@ -104,18 +91,6 @@ def bench(data: Path, workers: int | None, queries: int, aligns: int) -> dict:
             "search_queries": queries, "align_ms_p50": round(percentile(align_s, 50), 1),
             "align_ms_p95": round(percentile(align_s, 95), 1), "align_runs": aligns,
             "align_iterations_median": float(np.median(iters)), "workers": workers or os.cpu_count()}
-
-
-def write_section(path: Path, name: str, body: str) -> None:
-    """Replace the section between markers `<!-- name -->` ... `<!-- /name -->` (or append it)."""
-    start, end = f"<!-- {name} -->", f"<!-- /{name} -->"
-    text = path.read_text() if path.exists() else "# Benchmarks\n"
-    block = f"{start}\n{body.rstrip()}\n{end}"
-    if start in text and end in text:
-        text = text[:text.index(start)] + block + text[text.index(end) + len(end):]
-    else:
-        text = text.rstrip() + "\n\n" + block + "\n"
-    path.write_text(text)
 
 
 def main(argv=None) -> int:

@@ -39,7 +39,6 @@ Figures, per run (Table 1 of the paper plus the issue's):
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import sys
 import time
@@ -47,6 +46,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+
+from bench.report import save_results
 
 REGIMES = ("in-database", "leave-one-out")
 PAPER_CLASSES = ("Cup", "Chair", "Table", "Vase", "FourLeg")
@@ -302,10 +303,7 @@ def main(argv=None) -> int:
                        progress=lambda m: print(m, flush=True))
     results["command"] = "python -m bench.eval_loop " + " ".join(sys.argv[1:] if argv is None else argv)
     print(format_table(results))
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(results, indent=2))
-        print(f"wrote {args.out}")
+    save_results(args.out, results)
     return 0
 
 

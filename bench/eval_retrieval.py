@@ -34,6 +34,7 @@ from bench.queries import (
     quickdraw_queries,
     synthetic_queries,
 )
+from bench.report import machine, save_results
 
 # OpenSSE (C++ tools, default parameters, 1000 words) on quickdraw_dev, 380 models (issue 4).
 OPENSSE_QUICKDRAW = {"nn": 0.335, "ft": 0.238, "st": 0.368, "e": 0.250, "dcg": 0.564, "map": 0.258}
@@ -108,12 +109,6 @@ def evaluate(index, queries: Iterable[Query], progress: bool = False) -> dict:
         summary["matched_view_error_deg"] = {"median": float(np.median(view_err)),
                                              "within_30": float(np.mean(np.asarray(view_err) <= 30))}
     return summary
-
-
-def machine() -> str:
-    from bench.core_bench import machine as core_machine
-
-    return core_machine()
 
 
 def make_queries(index, query_set: str, models_dir: Path | str = DEFAULT_MODELS,
@@ -396,10 +391,7 @@ def main(argv=None) -> int:
     if a.label:
         result["label"] = a.label
     print(table(result))
-    if a.out:
-        a.out.parent.mkdir(parents=True, exist_ok=True)
-        a.out.write_text(json.dumps(result, indent=1))
-        print(f"wrote {a.out}")
+    save_results(a.out, result)
     if a.plots:
         for path in write_plots([result], a.plots, stem=f"retrieval_{a.queries}"):
             print(f"wrote {path}")

@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .core_bench import ROOT, machine, write_section
+from .core_bench import ROOT
+from .report import machine, write_section
 
 STEPS = ("CreateSession", "SubmitSketch", "ChooseModel", "ExtractContours", "SubmitSketch (edited)",
          "ChooseModel (edited)", "Export")

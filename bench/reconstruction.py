@@ -29,7 +29,6 @@ compare its final models with these reconstructions on the very same clouds (sca
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -42,6 +41,7 @@ import numpy as np
 import trimesh
 
 from bench.geometry_metrics import DEFAULT_SAMPLES, DEFAULT_THRESHOLD, DISTANCES, compare, is_watertight
+from bench.report import machine, save_results
 from services.core.geometry import Normalization
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -396,12 +396,6 @@ def render_cases(model_ids: Sequence[str], out_path: Path | str, models_dir: Pat
 
 
 # --- CLI ------------------------------------------------------------------------------------
-def machine() -> str:
-    from bench.core_bench import machine as core_machine
-
-    return core_machine()
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--models", type=Path, default=DEFAULT_MODELS, help="model store root (<Class>/<id>.off)")
@@ -440,10 +434,7 @@ def main(argv=None) -> int:
     result["command"] = "python -m bench.reconstruction " + " ".join(argv if argv is not None else sys.argv[1:])
     result["machine"] = where
     print(table(result))
-    if a.out:
-        a.out.parent.mkdir(parents=True, exist_ok=True)
-        a.out.write_text(json.dumps(result, indent=1))
-        print(f"wrote {a.out}")
+    save_results(a.out, result)
     return 0
 
 
