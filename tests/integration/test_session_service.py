@@ -264,3 +264,16 @@ def test_conflicts_beyond_the_retry_bound_are_aborted():
             client.revert(info.session_id, 0)
         assert_status(e, grpc.StatusCode.ABORTED, "concurrent updates", "retry")
         assert client.info(info.session_id).current_iteration == -1  # nothing half-written
+
+
+def test_iterations_per_session_are_bounded(models_dir, index_dir, scene):
+    _, camera, sketch = scene
+    with _stack(models_dir, index_dir, None, max_iterations=2) as s, \
+            SessionClient(s.addresses["session"], "alice-token-123") as client:
+        info = client.create()
+        for _ in range(2):
+            client.submit_sketch(info.session_id, camera, png=formats.encode_png(sketch), k=2)
+        with pytest.raises(grpc.RpcError) as e:
+            client.submit_sketch(info.session_id, camera, png=formats.encode_png(sketch), k=2)
+        assert_status(e, grpc.StatusCode.RESOURCE_EXHAUSTED, "iterations", "2")
+        assert len(client.iterations(info.session_id).iterations) == 2
