@@ -15,10 +15,11 @@ from services.core.server import ServiceBinding
 
 from .aligner import Aligner, AlignParams
 from .config import AlignConfig
-from .initial_pose import initial_pose_from_views
+from .initial_pose import align_best_of, initial_pose_candidates
 from .sampling import sample_surface
 
 METHODS = ("point-to-point", "point-to-plane")
+VIEW_CANDIDATES = {"single": ((0.0,), False), "flip": ((0.0,), True), "flip+roll": ((0.0, -25.0, 25.0), True)}
 
 
 def params_from_proto(msg: align_pb2.AlignParameters) -> AlignParams:
@@ -41,7 +42,8 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
     def __init__(self, config: AlignConfig, aligner: Aligner, store: ModelStore | None):
         self.config, self.aligner, self.store = config, aligner, store
 
-    def _initial_pose(self, request) -> np.ndarray:
+    def _initial_poses(self, request) -> list[np.ndarray]:
+        """ICP's starts: the pose given, or the candidates a retrieval hit's view implies."""
         if request.WhichOneof("initialisation") == "from_view":
             fv = request.from_view
             direction = convert.vec3_from_proto(fv.matched_view_direction)
@@ -49,19 +51,21 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
                 raise InvalidArgument("from_view.matched_view_direction is a zero vector")
             camera = convert.camera_from_proto(fv.sketch_camera, self.config.limits,
                                                "from_view.sketch_camera")
-            return initial_pose_from_views(direction, camera)
-        return convert.matrix_from_proto(request.initial_pose if request.HasField("initial_pose") else None,
-                                         "initial_pose")
+            rolls, flip = VIEW_CANDIDATES[self.config.view_candidates]
+            return initial_pose_candidates([direction], camera, roll_deg=rolls, flip=flip)
+        return [convert.matrix_from_proto(request.initial_pose if request.HasField("initial_pose") else None,
+                                          "initial_pose")]
 
     def Align(self, request, context):
         start = time.perf_counter()
         params = params_from_proto(request.params)
         cloud = cloud_from_proto(request.cloud, request.normalize_cloud, self.config.limits)
         mesh, _, _ = resolve_model(request.model, self.store, self.config.limits)
-        init = self._initial_pose(request)
+        starts = self._initial_poses(request)
         points, normals = sample_surface(mesh, self.config.model_samples, seed=params.seed)
         # Normals ride along so point-to-plane need not estimate them.
-        result = self.aligner.align(np.hstack([points, normals]), cloud, init, params)
+        result, best = align_best_of(self.aligner, np.hstack([points, normals]), cloud, starts, params)
+        init = starts[best]
         return align_pb2.AlignResponse(pose=convert.matrix_to_proto(result.pose), fitness=result.fitness,
                                        inlier_rmse=result.inlier_rmse, iterations=result.iterations,
                                        seconds=time.perf_counter() - start,
@@ -70,6 +74,9 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
 
 class AlignService:
     def __init__(self, config: AlignConfig):
+        if config.view_candidates not in VIEW_CANDIDATES:
+            raise ValueError(f"align.view_candidates must be one of {', '.join(VIEW_CANDIDATES)}, "
+                             f"got {config.view_candidates!r}")
         self.config = config
         aligner = plugins.create("cloudsketch.aligners", config.aligner, Aligner)
         store = ModelStore(config.model_dir, limits=config.limits) if config.model_dir else None

@@ -76,3 +76,33 @@ def test_status_codes(align_address, channel_to):
     with pytest.raises(Exception) as e:
         stub.Align(bad_pose, timeout=10)
     assert_status(e, StatusCode.INVALID_ARGUMENT, "initial_pose", "16 values")
+
+
+@pytest.mark.parametrize("candidates", ["flip", "flip+roll"])
+def test_from_view_can_try_the_front_back_flip(candidates, channel_to, psb_dir):
+    """A contour cannot tell front from back: the truth here is the hit's view turned 180 degrees."""
+    from services.align.initial_pose import initial_pose_from_views
+    from services.core.camera import Camera
+
+    mesh, _ = ModelStore(psb_dir).load("Chair/101")
+    camera = Camera.from_direction([0.3, 0.4, 1.0])
+    matched = np.array([0.2, 0.3, 0.93])
+    up = camera.pose()[:3, 1]
+    truth = np.eye(4)
+    truth[:3, :3] = Rotation.from_rotvec(np.pi * up).as_matrix() @ initial_pose_from_views(matched, camera)[:3, :3]
+    pts, _ = sample_surface(mesh, 3000, seed=5)
+    cloud = pts @ truth[:3, :3].T
+    req = _cloud_request(cloud, from_view=align_pb2.ViewCorrespondence(
+        matched_view_direction=convert.vec3_to_proto(matched), sketch_camera=convert.camera_to_proto(camera)))
+    with running(AlignService(load_config(port=0, model_dir=psb_dir, view_candidates=candidates))) as address:
+        resp = _stub(channel_to, address).Align(req, timeout=60)
+    pose = convert.matrix_from_proto(resp.pose)
+    assert np.degrees(Rotation.from_matrix(pose[:3, :3] @ truth[:3, :3].T).magnitude()) < 2.0
+    assert resp.fitness > 0.95
+    used = convert.matrix_from_proto(resp.initial_pose)
+    assert np.degrees(Rotation.from_matrix(used[:3, :3] @ truth[:3, :3].T).magnitude()) < 1.0  # the flipped start
+
+
+def test_unknown_view_candidates_stop_start_up():
+    with pytest.raises(ValueError, match="view_candidates"):
+        AlignService(load_config(port=0, view_candidates="everything"))
