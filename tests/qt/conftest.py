@@ -51,15 +51,25 @@ def settings(tmp_path):
     return Settings.at(tmp_path / "cloudsketch-qt.ini")
 
 
-@pytest.fixture
-def window(qtbot, stack, settings):
+def open_window(qtbot, address: str, settings, size=(1280, 860)):
+    """A shown main window talking to `address`; the caller yields it, then close_window()."""
     from clients.qt_client.app import MainWindow
 
-    w = MainWindow(stack.addresses["session"], TOKEN, settings)
+    w = MainWindow(address, TOKEN, settings)
     qtbot.addWidget(w)
-    w.resize(1280, 860)
+    w.resize(*size)
     w.show()
     qtbot.waitExposed(w)
-    yield w
-    w.runner.cancel()
+    return w
+
+
+def close_window(w) -> None:
+    w.runner.cancel()  # no call may outlive its window
     w.runner.wait(5000)
+
+
+@pytest.fixture
+def window(qtbot, stack, settings):
+    w = open_window(qtbot, stack.addresses["session"], settings)
+    yield w
+    close_window(w)

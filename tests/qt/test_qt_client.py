@@ -23,7 +23,7 @@ from clients.qt_client import camera_control
 from clients.qt_client.camera_control import OrbitCamera
 from clients.qt_client.sketch_layer import SketchLayer, Stroke, densify, erase
 
-from .conftest import SESSION_MAX_POINTS, TOKEN
+from .conftest import SESSION_MAX_POINTS, TOKEN, close_window, open_window
 
 ROOT = Path(__file__).resolve().parents[2]
 # The run always saves its screenshots; it rewrites the README's only when asked, so `make test`
@@ -251,16 +251,9 @@ def test_cancel_drops_the_late_result(qtbot, window):
 # --- without a server ----------------------------------------------------------------------------
 @pytest.fixture
 def offline_window(qtbot, settings):
-    from clients.qt_client.app import MainWindow
-
-    w = MainWindow("127.0.0.1:1", TOKEN, settings)  # nothing listens on port 1
-    qtbot.addWidget(w)
-    w.resize(1000, 760)
-    w.show()
-    qtbot.waitExposed(w)
+    w = open_window(qtbot, "127.0.0.1:1", settings, size=(1000, 760))  # nothing listens on port 1
     yield w
-    w.runner.cancel()
-    w.runner.wait(5000)
+    close_window(w)
 
 
 def test_unreachable_server_is_said_in_plain_words(qtbot, offline_window):
