@@ -127,8 +127,7 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
 
     def SubmitSketch(self, request, context):
         doc = self._owned(request.session_id, context)
-        if len(doc["iterations"]) >= self.config.max_iterations:
-            check("iterations", len(doc["iterations"]) + 1, self.config.max_iterations)
+        check("iterations", len(doc["iterations"]) + 1, self.config.max_iterations)
         k = request.k or 10
         check("k", k, self.config.limits.max_k)
         png, source = self._sketch_image(request, doc)
@@ -160,7 +159,8 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
 
     def _thumbnail(self, hit, context) -> common_pb2.Image:
         size = self.config.thumbnail_size
-        cam = hit.view_camera
+        cam = common_pb2.Camera()
+        cam.CopyFrom(hit.view_camera)  # the hit itself keeps the index's camera, as the client sees it
         cam.width, cam.height = size, size
         req = render_pb2.RenderViewsRequest(model=common_pb2.ModelRef(model_id=hit.model_id), cameras=[cam])
         return self.render.RenderViews(req, timeout=self._timeout(context)).views[0].shaded

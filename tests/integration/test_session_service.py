@@ -277,3 +277,9 @@ def test_iterations_per_session_are_bounded(models_dir, index_dir, scene):
             client.submit_sketch(info.session_id, camera, png=formats.encode_png(sketch), k=2)
         assert_status(e, grpc.StatusCode.RESOURCE_EXHAUSTED, "iterations", "2")
         assert len(client.iterations(info.session_id).iterations) == 2
+
+
+def test_hits_keep_the_index_camera_not_the_thumbnail_size(alice, scene):
+    _, first = _new_session(alice, scene)
+    assert all(h.hit.view_camera.width == 256 for h in first.hits)
+    assert formats.load_image(first.hits[0].thumbnail.data).shape[:2] == (128, 128)
