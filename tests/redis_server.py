@@ -19,11 +19,7 @@ from pathlib import Path
 
 import pytest
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from clients.cli.up import free_port
 
 
 def _ping(port: int, timeout: float = 0.5) -> bool:
