@@ -53,7 +53,10 @@ REGIMES = ("in-database", "leave-one-out")
 PAPER_CLASSES = ("Cup", "Chair", "Table", "Vase", "FourLeg")
 TOKEN = "eval-loop-user"
 PAPER = {"times_mean": 1.67, "icp_error_mean": 0.0537}
-TARGETS = {"in-database": {"success_rate": 0.95, "times_mean": 1.5, "icp_error_mean": 0.03},
+# chamfer_mean: half of ball pivoting's 0.0303 on the same scans (exact distances, BENCHMARKS.md),
+# which is below Poisson's half (0.0244).
+TARGETS = {"in-database": {"success_rate": 0.95, "times_mean": 1.5, "icp_error_mean": 0.03,
+                           "chamfer_mean": 0.015, "f_score_mean": 0.9},
            "leave-one-out": {"success_rate": 0.90}}
 
 
@@ -122,7 +125,7 @@ class _TruthDrawer:
 
 def run_target(client, store, draw_truth, target, settings: LoopSettings, target_seed: int) -> dict:
     """One simulated user session on one target -> its record (JSON-ready)."""
-    from bench.geometry_metrics import compare
+    from bench.geometry_metrics import compare, is_watertight
     from clients.cli.demo import edit_contours, user_camera
     from clients.cli.simulate import doodle, make_scan
     from services.core import convert, formats
@@ -154,7 +157,10 @@ def run_target(client, store, draw_truth, target, settings: LoopSettings, target
             steps.append({"sketch": attempt, "hit_index": idx, "model_id": chosen.model_id, "category": hit.category,
                           "score": float(hit.score), "fitness": float(chosen.fitness),
                           "icp_rmse": float(chosen.inlier_rmse),
-                          "target_rank": ranks[0] if ranks else None})
+                          "target_rank": ranks[0] if ranks else None,
+                          # as shown to the user: enough to replay other re-ranking weights offline
+                          "hits": [{"model_id": h.hit.model_id, "score": float(h.hit.score),
+                                    "fit_error": float(h.fit_error)} for h in hits]})
             if success or attempt == settings.max_sketches:
                 break
             current = edit_contours(client.contours(sid), sketch, seed=target_seed + attempt)
@@ -166,13 +172,18 @@ def run_target(client, store, draw_truth, target, settings: LoopSettings, target
         truth_placed = scan.mesh.copy()
         truth_placed.apply_transform(true_pose)
         cmp = compare(final_mesh, truth_placed, n=settings.chamfer_samples, seed=target_seed)
+        # Watertight as the user gets it: the exported file, against the database model itself.
+        exported = formats.load_mesh(client.export(sid, "ply").mesh.data, "ply")
+        watertight = is_watertight(exported)
+        database_watertight = is_watertight(store.load(final_it.chosen_model_id)[0])
     finally:
         client.delete(sid)
     return {"target": target.id, "class": target.category, "seed": target_seed, "success": success,
             "times_of_sketching": len(steps), "final_model": final_it.chosen_model_id,
             "final_class": steps[-1]["category"], "sketch_similarity": float(final_it.chosen_score),
             "icp_error": float(final_it.inlier_rmse), "icp_fitness": float(final_it.fitness),
-            "chamfer": cmp.chamfer, "f_score": cmp.f_score, "watertight": cmp.watertight,
+            "chamfer": cmp.chamfer, "f_score": cmp.f_score, "watertight": watertight,
+            "database_watertight": database_watertight,
             "steps": steps, "wall_s": round(time.perf_counter() - t0, 2)}
 
 
@@ -207,12 +218,18 @@ def summarize(records: list[dict], settings: LoopSettings) -> dict:
                "chamfer": _stats(r["chamfer"] for r in records),
                "chamfer_successful": _stats(r["chamfer"] for r in ok),
                "f_score": _stats(r["f_score"] for r in records),
+               "watertight_rate": share(r["watertight"] for r in records),
+               "watertight_kept": all(r["watertight"] for r in records if r["database_watertight"]),
                "per_class_success": {c: v["success"] / v["n"] for c, v in by_class.items()}}
     t = TARGETS[settings.regime]
     checks = {"success_rate": summary["success_rate"] >= t["success_rate"]}
     if "times_mean" in t:
         checks["times_mean"] = summary["times_of_sketching"].get("mean", np.inf) <= t["times_mean"]
         checks["icp_error_mean"] = summary["icp_error"].get("mean", np.inf) <= t["icp_error_mean"]
+    if "chamfer_mean" in t:
+        checks["chamfer_mean"] = summary["chamfer"].get("mean", np.inf) <= t["chamfer_mean"]
+        checks["f_score_mean"] = summary["f_score"].get("mean", 0.0) >= t["f_score_mean"]
+        checks["watertight_kept"] = summary["watertight_kept"]
     summary["targets_met"] = checks
     return summary
 
@@ -276,6 +293,8 @@ def format_table(results: dict) -> str:
              f"{'success within ' + str(results['settings']['max_sketches']) + ' sketches':<34}"
              f"{s['success_rate'] * 100:>8.1f}%{'>= ' + str(int(t['success_rate'] * 100)) + '%':>39}",
              f"{'right class (final model)':<34}{s['right_class_rate'] * 100:>8.1f}%",
+             f"{'watertight exports':<34}{s['watertight_rate'] * 100:>8.1f}%"
+             f"  (every one whose database model is: {'yes' if s['watertight_kept'] else 'NO'})",
              f"{'success with the first sketch':<34}{s['first_sketch_success_rate'] * 100:>8.1f}%",
              "per class success: " + ", ".join(f"{c} {v * 100:.0f}%" for c, v in s["per_class_success"].items()),
              "targets met: " + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in s["targets_met"].items())]

@@ -97,7 +97,8 @@ def _do(client, args) -> dict:
                                     category=args.category)
         return {"iteration": resp.iteration,
                 "hits": [{"model_id": h.hit.model_id, "category": h.hit.category, "score": round(h.hit.score, 6),
-                          "view": h.hit.view_index} for h in resp.hits]}
+                          "view": h.hit.view_index, "fit_error": round(h.fit_error, 6),
+                          "fused_score": round(h.fused_score, 6)} for h in resp.hits]}
     if cmd == "choose":
         resp = client.choose(args.id, args.hit, args.iteration)
         if args.out:

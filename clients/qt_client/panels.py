@@ -32,8 +32,10 @@ class HitStrip(QListWidget):
         for i, h in enumerate(hits):
             image = QImage.fromData(h.thumbnail.data) if h.thumbnail.data else QImage()
             icon = QIcon(QPixmap.fromImage(image)) if not image.isNull() else QIcon()
-            item = QListWidgetItem(icon, f"{i + 1}. {h.hit.model_id}\nscore {h.hit.score:.3f}")
-            item.setToolTip(f"{h.hit.model_id} ({h.hit.category}): similarity {h.hit.score:.3f}")
+            fit = f"\nfit {h.fit_error:.3f}" if h.fit_error > 0 else ""  # aligned by the re-ranking
+            item = QListWidgetItem(icon, f"{i + 1}. {h.hit.model_id}\nscore {h.hit.score:.3f}{fit}")
+            item.setToolTip(f"{h.hit.model_id} ({h.hit.category}): similarity {h.hit.score:.3f}"
+                            + (f", fit error {h.fit_error:.4f}, fused {h.fused_score:.3f}" if fit else ""))
             item.setTextAlignment(Qt.AlignmentFlag.AlignHCenter)
             self.addItem(item)
 

@@ -47,17 +47,19 @@ class AlignRequest(_message.Message):
     def __init__(self, cloud: _Optional[_Union[_common_pb2.PointCloud, _Mapping]] = ..., normalize_cloud: _Optional[bool] = ..., model: _Optional[_Union[_common_pb2.ModelRef, _Mapping]] = ..., initial_pose: _Optional[_Union[_common_pb2.Matrix4, _Mapping]] = ..., from_view: _Optional[_Union[ViewCorrespondence, _Mapping]] = ..., params: _Optional[_Union[AlignParameters, _Mapping]] = ...) -> None: ...
 
 class AlignResponse(_message.Message):
-    __slots__ = ("pose", "fitness", "inlier_rmse", "iterations", "seconds", "initial_pose")
+    __slots__ = ("pose", "fitness", "inlier_rmse", "iterations", "seconds", "initial_pose", "fit_error")
     POSE_FIELD_NUMBER: _ClassVar[int]
     FITNESS_FIELD_NUMBER: _ClassVar[int]
     INLIER_RMSE_FIELD_NUMBER: _ClassVar[int]
     ITERATIONS_FIELD_NUMBER: _ClassVar[int]
     SECONDS_FIELD_NUMBER: _ClassVar[int]
     INITIAL_POSE_FIELD_NUMBER: _ClassVar[int]
+    FIT_ERROR_FIELD_NUMBER: _ClassVar[int]
     pose: _common_pb2.Matrix4
     fitness: float
     inlier_rmse: float
     iterations: int
     seconds: float
     initial_pose: _common_pb2.Matrix4
-    def __init__(self, pose: _Optional[_Union[_common_pb2.Matrix4, _Mapping]] = ..., fitness: _Optional[float] = ..., inlier_rmse: _Optional[float] = ..., iterations: _Optional[int] = ..., seconds: _Optional[float] = ..., initial_pose: _Optional[_Union[_common_pb2.Matrix4, _Mapping]] = ...) -> None: ...
+    fit_error: float
+    def __init__(self, pose: _Optional[_Union[_common_pb2.Matrix4, _Mapping]] = ..., fitness: _Optional[float] = ..., inlier_rmse: _Optional[float] = ..., iterations: _Optional[int] = ..., seconds: _Optional[float] = ..., initial_pose: _Optional[_Union[_common_pb2.Matrix4, _Mapping]] = ..., fit_error: _Optional[float] = ...) -> None: ...

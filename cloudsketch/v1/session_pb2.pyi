@@ -63,12 +63,16 @@ class SubmitSketchRequest(_message.Message):
     def __init__(self, session_id: _Optional[str] = ..., sketch: _Optional[_Union[_common_pb2.Image, _Mapping]] = ..., strokes: _Optional[_Union[_common_pb2.Strokes, _Mapping]] = ..., reuse_contours: _Optional[bool] = ..., camera: _Optional[_Union[_common_pb2.Camera, _Mapping]] = ..., k: _Optional[int] = ..., category: _Optional[str] = ..., sketch_seconds: _Optional[float] = ...) -> None: ...
 
 class HitWithThumbnail(_message.Message):
-    __slots__ = ("hit", "thumbnail")
+    __slots__ = ("hit", "thumbnail", "fit_error", "fused_score")
     HIT_FIELD_NUMBER: _ClassVar[int]
     THUMBNAIL_FIELD_NUMBER: _ClassVar[int]
+    FIT_ERROR_FIELD_NUMBER: _ClassVar[int]
+    FUSED_SCORE_FIELD_NUMBER: _ClassVar[int]
     hit: _retrieval_pb2.Hit
     thumbnail: _common_pb2.Image
-    def __init__(self, hit: _Optional[_Union[_retrieval_pb2.Hit, _Mapping]] = ..., thumbnail: _Optional[_Union[_common_pb2.Image, _Mapping]] = ...) -> None: ...
+    fit_error: float
+    fused_score: float
+    def __init__(self, hit: _Optional[_Union[_retrieval_pb2.Hit, _Mapping]] = ..., thumbnail: _Optional[_Union[_common_pb2.Image, _Mapping]] = ..., fit_error: _Optional[float] = ..., fused_score: _Optional[float] = ...) -> None: ...
 
 class SubmitSketchResponse(_message.Message):
     __slots__ = ("iteration", "hits")

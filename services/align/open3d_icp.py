@@ -26,6 +26,9 @@ reg = o3d.pipelines.registration
 METHODS = ("point-to-point", "point-to-plane")
 DEFAULT_STAGES = (4.0, 2.0, 1.0)  # correspondence distance multipliers, coarse to fine
 _ROTATION_TOL = 1e-5
+# The scale change a scaled fit may make (cloud -> model). The model and the cloud are both normalised to
+# their unit bounding sphere, so a partial scan of the right model differs by some 10-30%.
+SCALE_RANGE = (2 / 3, 1.5)
 
 
 class Open3dIcp(Aligner):
@@ -69,19 +72,28 @@ class Open3dIcp(Aligner):
 
     # --- helpers --------------------------------------------------------------------------
     def _run_stages(self, source, target, cloud_to_model: np.ndarray, params: AlignParams):
-        """Coarse to fine within one iteration budget; returns (transform, final result, iterations)."""
+        """Coarse to fine within one iteration budget; returns (transform, final result, iterations).
+
+        With estimate_scale every stage is rigid and one more stage at the final distance fits the
+        scale too, kept only when the scale changes within SCALE_RANGE: scaling from the start lets
+        the cloud collapse onto a part of a wrong model (seen: a model blown up 3x)."""
         # Too small a budget for every stage: run the final one alone.
-        stages = self.stages if params.max_iterations >= len(self.stages) else (1.0,)
-        estimation = _estimation(params)
+        rigid = self.stages if params.max_iterations >= len(self.stages) + params.estimate_scale else (1.0,)
+        stages = [(f, False) for f in rigid]
+        if params.estimate_scale and params.max_iterations > len(stages):
+            stages.append((1.0, True))
         iterations = 0
-        for i, factor in enumerate(stages):
+        for i, (factor, scaled) in enumerate(stages):
             # Coarse stages get an equal share at most; the final stage gets whatever is left.
             last = i == len(stages) - 1
             budget = params.max_iterations - iterations if last else params.max_iterations // len(stages)
             dist = params.max_correspondence_distance * factor
-            cloud_to_model, result, n = _icp_stage(source, target, dist, cloud_to_model, estimation,
-                                                   params, budget)
-            iterations += n
+            stage = _icp_stage(source, target, dist, cloud_to_model, _estimation(params.method, scaled),
+                               params, budget)
+            iterations += stage[2]
+            if scaled and not SCALE_RANGE[0] <= _scale_of(stage[0]) / _scale_of(cloud_to_model) <= SCALE_RANGE[1]:
+                break  # keep the rigid fit
+            cloud_to_model, result = stage[0], stage[1]
         return cloud_to_model, result, iterations
 
     def _target(self, model: np.ndarray, method: str) -> o3d.geometry.PointCloud:
@@ -118,10 +130,14 @@ def _evaluate_in_cloud(source, model_xyz: np.ndarray, pose: np.ndarray, dist: fl
     return reg.evaluate_registration(source, _cloud(moved), dist, np.eye(4))
 
 
-def _estimation(params: AlignParams):
-    if params.method == "point-to-plane":
+def _estimation(method: str, scaled: bool):
+    if method == "point-to-plane":
         return reg.TransformationEstimationPointToPlane()
-    return reg.TransformationEstimationPointToPoint(with_scaling=params.estimate_scale)
+    return reg.TransformationEstimationPointToPoint(with_scaling=scaled)
+
+
+def _scale_of(transform: np.ndarray) -> float:
+    return float(np.cbrt(np.linalg.det(transform[:3, :3])))
 
 
 def _cloud(xyz: np.ndarray) -> o3d.geometry.PointCloud:

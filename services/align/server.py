@@ -15,6 +15,7 @@ from services.core.server import ServiceBinding
 
 from .aligner import Aligner, AlignParams
 from .config import AlignConfig
+from .fit import fit_error
 from .initial_pose import align_best_of, initial_pose_candidates
 from .sampling import sample_surface
 
@@ -69,7 +70,8 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
         return align_pb2.AlignResponse(pose=convert.matrix_to_proto(result.pose), fitness=result.fitness,
                                        inlier_rmse=result.inlier_rmse, iterations=result.iterations,
                                        seconds=time.perf_counter() - start,
-                                       initial_pose=convert.matrix_to_proto(init))
+                                       initial_pose=convert.matrix_to_proto(init),
+                                       fit_error=fit_error(points, result.pose, cloud))
 
 
 class AlignService:

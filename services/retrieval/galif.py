@@ -117,28 +117,7 @@ class GalifBof(Descriptor):
         return -(-side // self.tiles) * self.tiles
 
     def _filter_bank(self) -> tuple[np.ndarray, int]:
-        """(orientations, P, P) real frequency responses and the image's offset in the P canvas.
-
-        As in OpenSSE: a Gaussian around the peak frequency along each orientation, with
-        sigma_x = line_width * size and sigma_y = bandwidth * sigma_x (spatial widths), DC removed.
-        """
-        sx = self.line_width * self.size
-        sy = self.bandwidth * sx
-        # A 3-sigma border keeps the FFT's wrap-around off the image; patches reaching past the
-        # canvas read zeros (corners are clipped), which is what an infinite blank page gives.
-        pad = int(math.ceil(3 * max(sx, sy)))
-        side = sfft.next_fast_len(self.size + 2 * pad)
-        f = sfft.fftfreq(side).astype(np.float64)
-        u, v = f[None, :], f[:, None]  # u along columns (x), v along rows (y)
-        bank = []
-        for i in range(self.orientations):
-            theta = i * math.pi / self.orientations
-            ur = u * math.cos(theta) - v * math.sin(theta)
-            vr = u * math.sin(theta) + v * math.cos(theta)
-            g = np.exp(-2 * math.pi ** 2 * ((ur - self.peak_frequency) ** 2 * sx * sx + vr * vr * sy * sy))
-            g[0, 0] = 0.0
-            bank.append(g.astype(np.float32))
-        return np.stack(bank), pad
+        return gabor_bank(self.size, self.orientations, self.peak_frequency, self.line_width, self.bandwidth)
 
     def _tile_corners(self) -> np.ndarray:
         """(grid, tiles + 1) canvas coordinates of the tile borders of each keypoint row/column."""
@@ -166,14 +145,7 @@ class GalifBof(Descriptor):
     def features_of_normalized(self, norm: np.ndarray) -> np.ndarray:
         if norm.shape != (self.size, self.size):
             raise ValueError(f"normalised sketch must be {self.size}x{self.size}, got {norm.shape}")
-        side = self._filters.shape[1]
-        strokes = np.zeros((side, side), dtype=np.float32)
-        p = self._pad
-        strokes[p:p + self.size, p:p + self.size] = (255.0 - norm.astype(np.float32)) / 255.0
-        # Strokes (not the white page) are filtered: same magnitudes since DC is removed, and the
-        # padding is then zero, so patches past the border read no response.
-        spectrum = sfft.fft2(strokes)
-        response = np.abs(sfft.ifft2(spectrum[None] * self._filters, axes=(-2, -1)))
+        strokes, response = gabor_responses(norm, self._filters, self._pad)
         sums = self._tile_sums(np.concatenate([response, strokes[None]]))  # (C, g, t, g, t)
         ink = sums[-1].sum(axis=(1, 3)) > 1e-3  # (g, g): patches that contain strokes
         feats = sums[:-1].transpose(1, 3, 2, 4, 0)[ink]  # (n, t, t, orientations)
@@ -308,6 +280,45 @@ class GalifBof(Descriptor):
                              f"do not match vocab_size={self.vocab_size}, feature_dim={self.feature_dim}")
         self.set_vocabulary(vocab)
         self._idf = idf
+
+
+def gabor_bank(size: int, orientations: int, peak_frequency: float, line_width: float,
+               bandwidth: float) -> tuple[np.ndarray, int]:
+    """(orientations, P, P) real frequency responses and the image's offset in the P canvas.
+
+    As in OpenSSE: a Gaussian around the peak frequency along each orientation, with
+    sigma_x = line_width * size and sigma_y = bandwidth * sigma_x (spatial widths), DC removed.
+    """
+    sx = line_width * size
+    sy = bandwidth * sx
+    # A 3-sigma border keeps the FFT's wrap-around off the image; patches reaching past the
+    # canvas read zeros (corners are clipped), which is what an infinite blank page gives.
+    pad = int(math.ceil(3 * max(sx, sy)))
+    side = sfft.next_fast_len(size + 2 * pad)
+    f = sfft.fftfreq(side).astype(np.float64)
+    u, v = f[None, :], f[:, None]  # u along columns (x), v along rows (y)
+    bank = []
+    for i in range(orientations):
+        theta = i * math.pi / orientations
+        ur = u * math.cos(theta) - v * math.sin(theta)
+        vr = u * math.sin(theta) + v * math.cos(theta)
+        g = np.exp(-2 * math.pi ** 2 * ((ur - peak_frequency) ** 2 * sx * sx + vr * vr * sy * sy))
+        g[0, 0] = 0.0
+        bank.append(g.astype(np.float32))
+    return np.stack(bank), pad
+
+
+def gabor_responses(norm: np.ndarray, filters: np.ndarray, pad: int) -> tuple[np.ndarray, np.ndarray]:
+    """A normalised sketch's stroke image and its (orientations, P, P) Gabor response magnitudes,
+    on the padded P x P canvas of gabor_bank."""
+    side = filters.shape[1]
+    size = norm.shape[0]
+    strokes = np.zeros((side, side), dtype=np.float32)
+    strokes[pad:pad + size, pad:pad + size] = (255.0 - norm.astype(np.float32)) / 255.0
+    # Strokes (not the white page) are filtered: same magnitudes since DC is removed, and the
+    # padding is then zero, so patches past the border read no response.
+    spectrum = sfft.fft2(strokes)
+    return strokes, np.abs(sfft.ifft2(spectrum[None] * filters, axes=(-2, -1)))
 
 
 def idf_weights(document_frequency: np.ndarray, n_images: int) -> np.ndarray:

@@ -25,6 +25,14 @@ def hit_to_dict(hit: retrieval_pb2.Hit) -> dict:
             "view_camera": camera_to_dict(convert.camera_from_proto(hit.view_camera))}
 
 
+def alignment_to_dict(resp) -> dict:
+    """An AlignResponse as stored with a hit (re-ranking) or a choice."""
+    return {"pose": convert.matrix_from_proto(resp.pose).ravel().tolist(),
+            "initial_pose": convert.matrix_from_proto(resp.initial_pose).ravel().tolist(),
+            "fitness": float(resp.fitness), "inlier_rmse": float(resp.inlier_rmse),
+            "iterations": int(resp.iterations), "fit_error": float(resp.fit_error)}
+
+
 def hit_to_proto(d: dict) -> retrieval_pb2.Hit:
     return retrieval_pb2.Hit(model_id=d["model_id"], category=d["category"], score=d["score"],
                              view_index=d["view_index"], view_direction=convert.vec3_to_proto(d["direction"]),

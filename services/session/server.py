@@ -32,7 +32,7 @@ from services.core.model_store import ModelStore
 from services.core.server import ServiceBinding
 from services.core.strokes import strokes_to_image
 
-from . import records
+from . import records, rerank
 from .auth import AuthInterceptor, identity_of
 from .config import SessionConfig
 from .store import StateStore, make_store
@@ -137,11 +137,18 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
                                                                  category=request.category),
                                      timeout=self._timeout(context))
         t1 = time.perf_counter()
-        thumbs = [self._thumbnail(h, context) for h in resp.hits]
-        timings = {"search_s": t1 - t0, "thumbnails_s": time.perf_counter() - t1}
+        timings = {"search_s": t1 - t0}
+        hits = [records.hit_to_dict(h) for h in resp.hits]
+        cloud = self._cloud(request.session_id) if doc["cloud"] else None
+        if cloud is not None and self.config.rerank_top > 0 and hits:
+            hits = self._rerank(cloud, camera, hits, context)
+            timings["rerank_s"] = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        protos = [records.hit_to_proto(h) for h in hits]
+        thumbs = [self._thumbnail(h, context) for h in protos]
+        timings["thumbnails_s"] = time.perf_counter() - t2
         blob = f"sketch-{uuid.uuid4().hex[:12]}"
         self.store.put_blob(request.session_id, blob, png)
-        hits = [records.hit_to_dict(h) for h in resp.hits]
 
         assigned = {}
 
@@ -155,7 +162,34 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
         self._update(request.session_id, context, append)
         return session_pb2.SubmitSketchResponse(
             iteration=assigned["index"],
-            hits=[session_pb2.HitWithThumbnail(hit=h, thumbnail=t) for h, t in zip(resp.hits, thumbs, strict=True)])
+            hits=[session_pb2.HitWithThumbnail(hit=p, thumbnail=t, fit_error=h.get("fit", {}).get("fit_error", 0.0),
+                                               fused_score=h.get("fused_score", 0.0))
+                  for p, t, h in zip(protos, thumbs, hits, strict=True)])
+
+    def _align_request(self, cloud: bytes, camera: Camera, hit: dict) -> align_pb2.AlignRequest:
+        """ICP of a hit's model onto the cloud, starting from the hit's matched view."""
+        return align_pb2.AlignRequest(
+            cloud=common_pb2.PointCloud(data=cloud, format="f32"),
+            model=common_pb2.ModelRef(model_id=hit["model_id"]),
+            from_view=align_pb2.ViewCorrespondence(matched_view_direction=convert.vec3_to_proto(hit["direction"]),
+                                                   sketch_camera=convert.camera_to_proto(camera)),
+            params=align_pb2.AlignParameters(estimate_scale=self.config.estimate_scale))
+
+    def _rerank(self, cloud: bytes, camera: Camera, hits: list[dict], context) -> list[dict]:
+        """Align the top hits to the cloud (concurrently) and reorder them by the fused score.
+
+        Each aligned hit keeps its alignment, so ChooseModel on it needs no second ICP."""
+        top = hits[: self.config.rerank_top]
+        futures = [self.align.Align.future(self._align_request(cloud, camera, h), timeout=self._timeout(context))
+                   for h in top]
+        for h, f in zip(top, futures, strict=True):
+            h["fit"] = records.alignment_to_dict(f.result())
+        fused = rerank.fused_scores([h["score"] for h in top], [h["fit"]["fit_error"] for h in top],
+                                    self.config.rerank_weight)
+        for h, v in zip(top, fused, strict=True):
+            h["fused_score"] = float(v)
+        order = rerank.rerank_order(fused)
+        return [top[i] for i in order] + hits[len(top):]
 
     def _thumbnail(self, hit, context) -> common_pb2.Image:
         size = self.config.thumbnail_size
@@ -180,22 +214,21 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
         if cloud is None:  # retrieval-only session: the model stays in model space
             pose, fitness, rmse, iters = np.eye(4), 0.0, 0.0, 0
         else:
-            req = align_pb2.AlignRequest(
-                cloud=common_pb2.PointCloud(data=cloud, format="f32"),
-                model=common_pb2.ModelRef(model_id=hit["model_id"]),
-                from_view=align_pb2.ViewCorrespondence(matched_view_direction=convert.vec3_to_proto(hit["direction"]),
-                                                       sketch_camera=convert.camera_to_proto(camera)))
-            resp = self.align.Align(req, timeout=self._timeout(context))
-            pose = convert.matrix_from_proto(resp.pose)
-            fitness, rmse, iters = resp.fitness, resp.inlier_rmse, resp.iterations
+            fit = hit.get("fit")  # aligned already by the re-ranking
+            if fit is None:
+                fit = records.alignment_to_dict(self.align.Align(self._align_request(cloud, camera, hit),
+                                                                 timeout=self._timeout(context)))
+            pose = np.asarray(fit["pose"]).reshape(4, 4)
+            fitness, rmse, iters = fit["fitness"], fit["inlier_rmse"], fit["iterations"]
             t1 = time.perf_counter()
             timings["align_s"] = t1 - t0
             out.overlay_before.CopyFrom(self._overlay(cloud, hit["model_id"],
-                                                      convert.matrix_from_proto(resp.initial_pose), camera, context))
+                                                      np.asarray(fit["initial_pose"]).reshape(4, 4), camera, context))
             out.overlay_after.CopyFrom(self._overlay(cloud, hit["model_id"], pose, camera, context))
             timings["overlay_s"] = time.perf_counter() - t1
         chosen = {"hit_index": int(request.hit_index), "model_id": hit["model_id"], "score": hit["score"],
-                  "pose": pose.ravel().tolist(), "fitness": fitness, "inlier_rmse": rmse, "icp_iterations": iters}
+                  "pose": pose.ravel().tolist(), "fitness": fitness, "inlier_rmse": rmse, "icp_iterations": iters,
+                  "fit_error": fit.get("fit_error", 0.0) if cloud is not None else 0.0}
 
         def record(d):
             target = d["iterations"][it["index"]]
@@ -282,6 +315,9 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
 
 class SessionService:
     def __init__(self, config: SessionConfig):
+        rerank.check_weight(config.rerank_weight)
+        if config.rerank_top < 0:
+            raise ValueError(f"session.rerank_top must be >= 0, got {config.rerank_top}")
         self.config = config
         self.store = make_store(config.redis_url, namespace=config.namespace, ttl_seconds=config.ttl_seconds)
         models = ModelStore(config.model_dir, limits=config.limits) if config.model_dir else None

@@ -20,6 +20,7 @@ from services.core.limits import Limits
 from services.core.model_store import ModelStore
 from services.render.line_drawing import draw
 from services.render.pyrender_renderer import PyrenderRenderer
+from services.session import rerank
 from tests.redis_server import RedisServer
 
 from .conftest import assert_health_and_reflection, assert_status
@@ -283,3 +284,46 @@ def test_hits_keep_the_index_camera_not_the_thumbnail_size(alice, scene):
     _, first = _new_session(alice, scene)
     assert all(h.hit.view_camera.width == 256 for h in first.hits)
     assert formats.load_image(first.hits[0].thumbnail.data).shape[:2] == (128, 128)
+
+
+def test_reranking_aligns_the_top_hits_and_orders_them_by_fused_score(alice, scene):
+    scan, camera, _ = scene
+    info, first = _new_session(alice, scene)  # k=10; the stack re-ranks the top 5 (the default)
+    top, rest = first.hits[:5], first.hits[5:]
+    assert all(h.fit_error > 0 for h in top) and all(h.fit_error == 0 and h.fused_score == 0 for h in rest)
+    expected = rerank.fused_scores([h.hit.score for h in top], [h.fit_error for h in top], 0.5)
+    assert [h.fused_score for h in top] == pytest.approx(expected.tolist(), rel=1e-5)
+    assert [h.fused_score for h in top] == sorted((h.fused_score for h in top), reverse=True)
+    assert [h.hit.score for h in rest] == sorted((h.hit.score for h in rest), reverse=True)
+    assert first.hits[0].hit.model_id == TARGET  # the scan picks its own model
+    fits = {h.hit.model_id: h.fit_error for h in top}
+    assert fits[TARGET] == min(fits.values()) and fits[TARGET] < 0.02
+
+    chosen = alice.choose(info.session_id, 0)  # reuses the re-ranking's alignment: no second ICP
+    it0 = alice.iterations(info.session_id).iterations[0]
+    assert it0.timings["align_s"] < 0.05 and it0.timings["rerank_s"] > it0.timings["align_s"]
+    # Scaled ICP recovers the scale between the model's and the partial cloud's normalisations.
+    _, true_pose = user_camera(scan, Normalization(center=(info.cloud_center.x, info.cloud_center.y,
+                                                           info.cloud_center.z), scale=info.cloud_scale))
+    scale = np.cbrt(np.linalg.det(convert.matrix_from_proto(chosen.pose)[:3, :3]))
+    assert scale == pytest.approx(np.cbrt(np.linalg.det(true_pose[:3, :3])), rel=0.02)
+
+
+def test_reranking_off_keeps_the_sketch_order_and_rigid_icp(models_dir, index_dir, scene):
+    ns = f"test-norerank-{time.time_ns()}"
+    with _stack(models_dir, index_dir, SHARED_REDIS, namespace=ns, rerank_top=0, estimate_scale=False) as s, \
+            SessionClient(s.addresses["session"], "alice-token-123") as client:
+        info, first = _new_session(client, scene)
+        assert all(h.fit_error == 0 and h.fused_score == 0 for h in first.hits)
+        assert [h.hit.score for h in first.hits] == sorted((h.hit.score for h in first.hits), reverse=True)
+        chosen = client.choose(info.session_id, _pick(first.hits))
+        assert np.linalg.det(convert.matrix_from_proto(chosen.pose)[:3, :3]) == pytest.approx(1.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("field,value", [("rerank_weight", 1.5), ("rerank_weight", -0.1), ("rerank_top", -1)])
+def test_bad_rerank_settings_fail_at_start(field, value):
+    from services.session.config import SessionConfig
+    from services.session.server import SessionService
+
+    with pytest.raises(ValueError, match=field.replace("_", " ") if field == "rerank_weight" else field):
+        SessionService(SessionConfig(**{field: value}))

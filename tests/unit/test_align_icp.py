@@ -103,6 +103,21 @@ def test_estimate_scale_recovers_a_1_2x_scale(models, seed):
     assert result.inlier_rmse < 2.5 * NOISE * 1.2  # reported in cloud units
 
 
+def test_a_scale_change_beyond_the_allowed_range_keeps_the_rigid_fit(models, monkeypatch):
+    """A scaled fit that leaves SCALE_RANGE has collapsed onto part of a surface (normalised model
+    and cloud of the right model differ some 10-30%): the rigid result is returned instead."""
+    from services.align import open3d_icp
+
+    mesh, samples = models["Chair/101.off"]
+    truth = random_pose(np.random.default_rng(3), scale=1.2)
+    cloud = make_cloud(mesh, truth, 3, noise=NOISE * 1.2)
+    params = AlignParams(estimate_scale=True, seed=3)
+    monkeypatch.setattr(open3d_icp, "SCALE_RANGE", (0.95, 1.05))  # 1/1.2 is outside
+    result = Open3dIcp().align(samples[:, :3], cloud, np.eye(4), params)
+    assert np.cbrt(np.linalg.det(result.pose[:3, :3])) == pytest.approx(1.0, abs=1e-6)
+    assert result.fitness > 0.5 and result.iterations > 0
+
+
 def test_partial_cloud_with_a_20_percent_cap_cut_away_still_aligns(models):
     mesh, samples = models["Chair/101.off"]
     rng = np.random.default_rng(4)
