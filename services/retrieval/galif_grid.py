@@ -34,20 +34,18 @@ class GalifGrid(Descriptor):
     def __init__(self, size: int = 256, margin: float = 0.05, thin: bool = True, stroke_width: int = 3,
                  orientations: int = 8, peak_frequency: float = 0.1, line_width: float = 0.02,
                  bandwidth: float = 0.3, grids: Sequence[int] = (4, 8), pca_dim: int = 0,
-                 whiten_eps: float = 1e-3, lda_dim: int = 0, lda_weight: float = 0.5):
+                 whiten_eps: float = 1e-3):
         self.size, self.margin, self.thin = int(size), float(margin), bool(thin)
         self.stroke_width, self.orientations = int(stroke_width), int(orientations)
         self.peak_frequency, self.line_width = float(peak_frequency), float(line_width)
         self.bandwidth = float(bandwidth)
         self.grids = tuple(int(g) for g in grids)
         self.pca_dim, self.whiten_eps = int(pca_dim), float(whiten_eps)
-        self.lda_dim, self.lda_weight = int(lda_dim), float(lda_weight)
         self.validate()
         self._filters, self._pad = gabor_bank(self.size, self.orientations, self.peak_frequency,
                                               self.line_width, self.bandwidth)
         self._mean: np.ndarray | None = None
         self._projection: np.ndarray | None = None  # (raw_dim, pca_dim), whitening folded in
-        self._lda: np.ndarray | None = None  # (dim before LDA, classes - 1)
 
     def validate(self) -> None:
         checks = [
@@ -59,8 +57,6 @@ class GalifGrid(Descriptor):
              f"grids must be cell counts in [1, size], got {self.grids}"),
             (0 <= self.pca_dim <= self.raw_dim, f"pca_dim must be in [0, {self.raw_dim}], got {self.pca_dim}"),
             (self.whiten_eps > 0, f"whiten_eps must be > 0, got {self.whiten_eps}"),
-            (self.lda_dim >= 0, f"lda_dim must be >= 0, got {self.lda_dim}"),
-            (0 <= self.lda_weight <= 1, f"lda_weight must be in [0, 1], got {self.lda_weight}"),
         ]
         for ok, message in checks:
             if not ok:
@@ -71,28 +67,18 @@ class GalifGrid(Descriptor):
         return self.orientations * sum(g * g for g in self.grids)
 
     @property
-    def base_dim(self) -> int:
+    def dim(self) -> int:
         return self.pca_dim or self.raw_dim
 
     @property
-    def dim(self) -> int:
-        return self.base_dim + self.lda_dim
-
-    @property
     def fitted(self) -> bool:
-        return (self.pca_dim == 0 or self._projection is not None) and (self.lda_dim == 0 or self._lda is not None)
-
-    @property
-    def uses_labels(self) -> bool:
-        """The index build passes each drawing's category to fit_from_features (for the LDA part)."""
-        return self.lda_dim > 0
+        return self.pca_dim == 0 or self._projection is not None
 
     def params(self) -> dict:
         return {"size": self.size, "margin": self.margin, "thin": self.thin, "stroke_width": self.stroke_width,
                 "orientations": self.orientations, "peak_frequency": self.peak_frequency,
                 "line_width": self.line_width, "bandwidth": self.bandwidth, "grids": list(self.grids),
-                "pca_dim": self.pca_dim, "whiten_eps": self.whiten_eps,
-                "lda_dim": self.lda_dim, "lda_weight": self.lda_weight}
+                "pca_dim": self.pca_dim, "whiten_eps": self.whiten_eps}
 
     # --- features ---------------------------------------------------------------------------
     def local_features(self, image: np.ndarray) -> np.ndarray:
@@ -108,24 +94,14 @@ class GalifGrid(Descriptor):
         return (v / max(float(np.linalg.norm(v)), 1e-12)).astype(np.float32)[None]
 
     # --- learning ---------------------------------------------------------------------------
-    def fit(self, images: Iterable[np.ndarray], labels: Sequence[str] | None = None) -> None:
-        self.fit_from_features([self.local_features(img) for img in images], labels)
+    def fit(self, images: Iterable[np.ndarray]) -> None:
+        self.fit_from_features([self.local_features(img) for img in images])
 
-    def fit_from_features(self, feature_arrays: Sequence[np.ndarray], labels: Sequence[str] | None = None) -> None:
-        """Learn the whitening (pca_dim) and the class projection (lda_dim, from one label per array)."""
-        if self.pca_dim == 0 and self.lda_dim == 0:
+    def fit_from_features(self, feature_arrays: Sequence[np.ndarray]) -> None:
+        """Learn the whitening (pca_dim > 0); a plain grid learns nothing."""
+        if self.pca_dim == 0:
             return
         x = np.concatenate([np.asarray(a, dtype=np.float64) for a in feature_arrays])
-        if self.pca_dim:
-            self._fit_whitening(x)
-            x = (x - self._mean) @ self._projection
-        if self.lda_dim:
-            if labels is None or len(labels) != len(x):
-                raise ValueError(f"galif-grid: lda_dim needs one category label per drawing, got "
-                                 f"{0 if labels is None else len(labels)} for {len(x)}")
-            self._lda = _lda_projection(_unit_rows(x), np.asarray(labels), self.lda_dim, self.whiten_eps)
-
-    def _fit_whitening(self, x: np.ndarray) -> None:
         if len(x) <= self.pca_dim:
             raise ValueError(f"galif-grid: {len(x)} drawings are too few to learn a {self.pca_dim}-d whitening")
         mean = x.mean(axis=0)
@@ -137,19 +113,12 @@ class GalifGrid(Descriptor):
         self._projection = (vectors[:, order] * scale).astype(np.float32)
 
     def encode_many(self, feature_arrays: Sequence[np.ndarray]) -> np.ndarray:
-        """Index vectors: the (whitened) grid, and with lda_dim its class projection beside it, each
-        unit length and weighted so that a dot product is (1 - w) cos(grid) + w cos(class part)."""
         if not self.fitted:
             raise RuntimeError("galif-grid is not fitted: call fit() or load() first")
         x = np.concatenate([np.asarray(a, dtype=np.float32) for a in feature_arrays])
         if self._projection is not None:
             x = (x - self._mean) @ self._projection
-        x = _unit_rows(x)
-        if self._lda is None:
-            return x.astype(np.float32)
-        z = _unit_rows(x @ self._lda)
-        w = self.lda_weight
-        return np.hstack([np.sqrt(1 - w) * x, np.sqrt(w) * z]).astype(np.float32)
+        return (x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-12)).astype(np.float32)
 
     def compute(self, image: np.ndarray) -> np.ndarray:
         return self.encode_many([self.local_features(image)])[0]
@@ -161,10 +130,9 @@ class GalifGrid(Descriptor):
         directory = Path(directory)
         (directory / PARAMS_FILE).write_text(json.dumps({"name": self.name, "params": self.params()},
                                                         indent=2, sort_keys=True))
-        if self._projection is None and self._lda is None:
+        if self._projection is None:
             return [PARAMS_FILE]
-        arrays = {"mean": self._mean, "projection": self._projection, "lda": self._lda}
-        np.savez(directory / PCA_FILE, **{k: v for k, v in arrays.items() if v is not None})
+        np.savez(directory / PCA_FILE, mean=self._mean, projection=self._projection)
         return [PARAMS_FILE, PCA_FILE]
 
     def load(self, directory: Path) -> None:
@@ -175,42 +143,11 @@ class GalifGrid(Descriptor):
         if diff:
             detail = ", ".join(f"{k}: saved {saved.get(k)!r} != requested {want.get(k)!r}" for k in diff)
             raise ValueError(f"galif-grid state in {directory} was built with other parameters ({detail})")
-        if self.pca_dim == 0 and self.lda_dim == 0:
+        if self.pca_dim == 0:
             return
         with np.load(directory / PCA_FILE, allow_pickle=False) as z:
-            state = {k: z[k].astype(np.float32) for k in z.files}
-        want = {"mean": (self.raw_dim,), "projection": (self.raw_dim, self.pca_dim)} if self.pca_dim else {}
-        if self.lda_dim:
-            want["lda"] = (self.base_dim, self.lda_dim)
-        got = {k: state[k].shape if k in state else None for k in want}
-        if got != want:
-            raise ValueError(f"galif-grid state in {directory}: arrays {got} do not match {want}")
-        self._mean, self._projection, self._lda = state.get("mean"), state.get("projection"), state.get("lda")
-
-
-def _unit_rows(x: np.ndarray) -> np.ndarray:
-    return x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-12)
-
-
-def _lda_projection(x: np.ndarray, labels: np.ndarray, dim: int, eps: float) -> np.ndarray:
-    """(d, dim) Fisher discriminant directions (scipy's generalised eigh of between- vs within-class
-    scatter); with fewer than dim + 1 classes the extra columns are zero."""
-    from scipy.linalg import eigh
-
-    classes = np.unique(labels)
-    if len(classes) < 2:
-        raise ValueError("galif-grid: lda_dim needs drawings of at least 2 categories")
-    mean = x.mean(axis=0)
-    within = np.zeros((x.shape[1], x.shape[1]))
-    between = np.zeros_like(within)
-    for c in classes:
-        xc = x[labels == c]
-        mc = xc.mean(axis=0)
-        within += (xc - mc).T @ (xc - mc)
-        between += len(xc) * np.outer(mc - mean, mc - mean)
-    within += eps * np.trace(within) / len(within) * np.eye(len(within))  # regularised: d can exceed n_c
-    values, vectors = eigh(between, within)
-    keep = min(dim, len(classes) - 1)
-    out = np.zeros((x.shape[1], dim), dtype=np.float32)
-    out[:, :keep] = vectors[:, np.argsort(values)[::-1][:keep]]
-    return out
+            mean, projection = z["mean"], z["projection"]
+        if projection.shape != (self.raw_dim, self.pca_dim) or mean.shape != (self.raw_dim,):
+            raise ValueError(f"galif-grid state in {directory}: projection {projection.shape} does not match "
+                             f"raw_dim={self.raw_dim}, pca_dim={self.pca_dim}")
+        self._mean, self._projection = mean.astype(np.float32), projection.astype(np.float32)

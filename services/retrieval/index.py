@@ -467,14 +467,11 @@ def fit_and_index(descriptor: Descriptor, backend: IndexBackend, models: Sequenc
         raise ValueError("build_index: no models")
     index = SketchIndex.create(descriptor, backend, view_set_name, camera_params)
     flat = [x for per_model in inputs for x in per_model]
-    # Descriptors that learn from the database's categories get one label per drawing.
-    labels = {"labels": [m.category for m, data in zip(models, inputs, strict=True) for _ in data]} \
-        if getattr(descriptor, "uses_labels", False) else {}
     if uses_local_features(descriptor):
-        descriptor.fit_from_features(flat, **labels)
+        descriptor.fit_from_features(flat)
         encode = descriptor.encode_many
     else:
-        descriptor.fit(flat, **labels)
+        descriptor.fit(flat)
         encode = lambda drawings: np.stack([descriptor.compute(d) for d in drawings])  # noqa: E731
     for m, data in zip(models, inputs, strict=True):
         index.add_encoded(m.model_id, m.category, m.source, encode(data), m.directions, m.faces)
