@@ -40,6 +40,7 @@ class BuildSpec:
     directions: np.ndarray
     camera_kw: dict
     line_mode: str
+    raw: bool = False  # workers return the drawings themselves (bench.variants)
 
 
 def make_descriptor(name: str, **kw) -> Descriptor:
@@ -75,7 +76,7 @@ def _process_model(job: tuple[int, Path]) -> tuple[int, list]:
     spec, desc = _worker["spec"], _worker["descriptor"]
     mesh, _ = normalize_mesh(load_mesh(path))
     drawings = model_drawings(_worker["renderer"], mesh, spec.directions, spec.camera_kw, spec.line_mode)
-    return position, [descriptor_input(desc, img) for img in drawings]
+    return position, drawings if spec.raw else [descriptor_input(desc, img) for img in drawings]
 
 
 def build_index(models: Path, out: Path, descriptor: str | None = None, backend: str | None = None,

@@ -77,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", type=Path, required=True, help="index directory to write")
     b.add_argument("--descriptor", default=None, help="descriptor plugin (default from config)")
     b.add_argument("--backend", default=None, help="index backend plugin (default from config)")
-    b.add_argument("--view-set", default=None, help="opensse-102 or fibonacci-N (default from config)")
+    b.add_argument("--view-set", default=None, help="opensse-102, polar-142 or fibonacci-N (default from config)")
     b.add_argument("--vocab-size", type=int, default=None)
     b.add_argument("--workers", type=int, default=None, help="render processes (default: all cores)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")

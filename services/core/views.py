@@ -10,16 +10,29 @@ import numpy as np
 from .camera import Camera
 
 
-def opensse_102() -> np.ndarray:
-    """OpenSSE's set: 20 azimuths at 18 degree steps x elevations 0, +-30, +-60, and the poles."""
-    az = np.radians(np.arange(20) * 18.0)
+def _rings(elevations_deg, azimuths: int = 20) -> np.ndarray:
+    az = np.radians(np.arange(azimuths) * 360.0 / azimuths)
     dirs = []
-    for el_deg in (0.0, 30.0, -30.0, 60.0, -60.0):
+    for el_deg in elevations_deg:
         el = np.radians(el_deg)
         dirs.append(np.stack([np.cos(el) * np.sin(az), np.full_like(az, np.sin(el)),
                               np.cos(el) * np.cos(az)], axis=1))
-    dirs.append(np.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]]))
     return np.concatenate(dirs)
+
+
+def opensse_102() -> np.ndarray:
+    """OpenSSE's set: 20 azimuths at 18 degree steps x elevations 0, +-30, +-60, and the poles."""
+    return np.concatenate([_rings((0.0, 30.0, -30.0, 60.0, -60.0)), [[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]]])
+
+
+def polar_142() -> np.ndarray:
+    """OpenSSE's 102 plus rings of 20 azimuths at +-80 degrees elevation.
+
+    A camera near a pole sees the top (or bottom) view turned in the image plane by its azimuth
+    (the up vector is world +Y), and a contour descriptor is not rotation invariant: with one view
+    per pole, sketches within 15 degrees of a pole found their model 25-30% of the time against 87%
+    elsewhere. The rings hold that view at every 18 degrees of in-plane turn."""
+    return np.concatenate([opensse_102(), _rings((80.0, -80.0))])
 
 
 def fibonacci(n: int) -> np.ndarray:
@@ -34,16 +47,18 @@ def fibonacci(n: int) -> np.ndarray:
 
 
 def view_set(name: str) -> np.ndarray:
-    """'opensse-102' or 'fibonacci-N' (any N)."""
+    """'opensse-102', 'polar-142' or 'fibonacci-N' (any N)."""
     if name == "opensse-102":
         return opensse_102()
+    if name == "polar-142":
+        return polar_142()
     if name.startswith("fibonacci-"):
         try:
             n = int(name.split("-", 1)[1])
         except ValueError:
             raise ValueError(f"view set {name!r}: expected fibonacci-<count>") from None
         return fibonacci(n)
-    raise ValueError(f"unknown view set {name!r}; known: opensse-102, fibonacci-<count>")
+    raise ValueError(f"unknown view set {name!r}; known: opensse-102, polar-142, fibonacci-<count>")
 
 
 def cameras_for(directions: np.ndarray, **camera_kw) -> list[Camera]:

@@ -1,6 +1,7 @@
 """The descriptor plugin interface (entry-point group cloudsketch.descriptors)."""
 from __future__ import annotations
 
+import json
 from abc import ABC, abstractmethod
 from pathlib import Path
 
@@ -41,3 +42,15 @@ class Descriptor(ABC):
     def params(self) -> dict:
         """Parameters that must match between the index build and the search (manifest)."""
         return {}
+
+
+def check_saved_params(descriptor: Descriptor, directory: Path, params_file: str) -> dict:
+    """Read a descriptor's saved state (JSON with "params") and refuse it when its params() differ
+    from the requested descriptor's, naming every difference. Returns the saved state."""
+    state = json.loads((Path(directory) / params_file).read_text())
+    saved, want = state.get("params", {}), json.loads(json.dumps(descriptor.params()))
+    diff = sorted(k for k in set(saved) | set(want) if saved.get(k) != want.get(k))
+    if diff:
+        detail = ", ".join(f"{k}: saved {saved.get(k)!r} != requested {want.get(k)!r}" for k in diff)
+        raise ValueError(f"{descriptor.name} state in {directory} was built with other parameters ({detail})")
+    return state

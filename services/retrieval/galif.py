@@ -22,7 +22,7 @@ import faiss
 import numpy as np
 import scipy.fft as sfft
 
-from .descriptor import Descriptor
+from .descriptor import Descriptor, check_saved_params
 from .sketch_norm import normalize_sketch
 
 VOCAB_FILE = "galif_vocabulary.npy"
@@ -267,12 +267,7 @@ class GalifBof(Descriptor):
 
     def load(self, directory: Path) -> None:
         directory = Path(directory)
-        state = json.loads((directory / PARAMS_FILE).read_text())
-        saved, want = state.get("params", {}), json.loads(json.dumps(self.params()))
-        diff = sorted(k for k in set(saved) | set(want) if saved.get(k) != want.get(k))
-        if diff:
-            detail = ", ".join(f"{k}: saved {saved.get(k)!r} != requested {want.get(k)!r}" for k in diff)
-            raise ValueError(f"galif-bof state in {directory} was built with other parameters ({detail})")
+        check_saved_params(self, directory, PARAMS_FILE)
         vocab = np.load(directory / VOCAB_FILE, allow_pickle=False).astype(np.float32)
         idf = np.load(directory / IDF_FILE, allow_pickle=False).astype(np.float32)
         if vocab.shape != (self.vocab_size, self.feature_dim) or idf.shape != (self.vocab_size,):

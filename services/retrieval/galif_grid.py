@@ -20,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .descriptor import Descriptor
+from .descriptor import Descriptor, check_saved_params
 from .galif import gabor_bank, gabor_responses
 from .sketch_norm import normalize_sketch
 
@@ -137,12 +137,7 @@ class GalifGrid(Descriptor):
 
     def load(self, directory: Path) -> None:
         directory = Path(directory)
-        saved = json.loads((directory / PARAMS_FILE).read_text()).get("params", {})
-        want = json.loads(json.dumps(self.params()))
-        diff = sorted(k for k in set(saved) | set(want) if saved.get(k) != want.get(k))
-        if diff:
-            detail = ", ".join(f"{k}: saved {saved.get(k)!r} != requested {want.get(k)!r}" for k in diff)
-            raise ValueError(f"galif-grid state in {directory} was built with other parameters ({detail})")
+        check_saved_params(self, directory, PARAMS_FILE)
         if self.pca_dim == 0:
             return
         with np.load(directory / PCA_FILE, allow_pickle=False) as z:

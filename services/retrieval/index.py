@@ -467,11 +467,15 @@ def fit_and_index(descriptor: Descriptor, backend: IndexBackend, models: Sequenc
         raise ValueError("build_index: no models")
     index = SketchIndex.create(descriptor, backend, view_set_name, camera_params)
     flat = [x for per_model in inputs for x in per_model]
+    # A descriptor that learns from the database's labels gets each drawing's category and model.
+    labels = {"categories": [m.category for m, data in zip(models, inputs, strict=True) for _ in data],
+              "model_ids": [m.model_id for m, data in zip(models, inputs, strict=True) for _ in data]} \
+        if getattr(descriptor, "uses_labels", False) else {}
     if uses_local_features(descriptor):
-        descriptor.fit_from_features(flat)
+        descriptor.fit_from_features(flat, **labels)
         encode = descriptor.encode_many
     else:
-        descriptor.fit(flat)
+        descriptor.fit(flat, **labels)
         encode = lambda drawings: np.stack([descriptor.compute(d) for d in drawings])  # noqa: E731
     for m, data in zip(models, inputs, strict=True):
         index.add_encoded(m.model_id, m.category, m.source, encode(data), m.directions, m.faces)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from services.core.camera import Camera
-from services.core.views import fibonacci, opensse_102, view_set
+from services.core.views import fibonacci, opensse_102, polar_142, view_set
 
 
 def test_opensse_102_views_are_distinct_unit_vectors():
@@ -39,3 +39,15 @@ def test_camera_projection_and_poles():
     top = Camera.from_direction([0, 1, 0])  # up parallel to the view: replaced, not degenerate
     assert np.allclose(top.direction, [0, 1, 0])
     assert np.isfinite(top.view_matrix()).all()
+
+
+def test_polar_142_adds_rings_of_in_plane_turns_near_the_poles():
+    d = polar_142()
+    assert d.shape == (142, 3) and np.allclose(np.linalg.norm(d, axis=1), 1.0)
+    np.testing.assert_allclose(d[:102], opensse_102())
+    elevations = np.degrees(np.arcsin(d[102:, 1]))
+    assert np.allclose(np.sort(np.unique(elevations.round(6))), [-80.0, 80.0])
+    azimuths = np.degrees(np.arctan2(d[102:122, 0], d[102:122, 2])) % 360
+    np.testing.assert_allclose(np.sort(azimuths), np.arange(20) * 18.0, atol=1e-9)
+    assert len(np.unique(d.round(6), axis=0)) == 142
+    assert view_set("polar-142").shape == (142, 3)

@@ -1,0 +1,97 @@
+"""SketchCnn: input layout, augmentation, training from labels through the index build, persistence."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services.core import plugins
+from services.retrieval.descriptor import Descriptor
+from services.retrieval.faiss_backend import FaissFlat
+from services.retrieval.index import ModelDrawings, SketchIndex, build_index, uses_local_features
+from services.retrieval.sketch_cnn import SketchCnn, augment
+
+from .test_retrieval_shapes import SHAPES, directions, draw, views_of
+
+torch = pytest.importorskip("torch")  # make setup installs it; the check names the dependency if not
+
+SMALL = {"width": 8, "embedding": 16, "epochs": 15, "batch_size": 16}
+
+
+def _models() -> list[ModelDrawings]:
+    """Two 'models' per shape: the shape's views, and the same shape smaller and drawn thicker."""
+    out = []
+    for s in SHAPES:
+        out.append(ModelDrawings(f"{s}/a", s, f"{s}_a.off", views_of(s), directions(4)))
+        out.append(ModelDrawings(f"{s}/b", s, f"{s}_b.off",
+                                 [draw(s, scale=0.25, width=3, angle_deg=a) for a in (0, 5, 10, 15)], directions(4)))
+    return out
+
+
+@pytest.fixture(scope="module")
+def index() -> SketchIndex:
+    d = SketchCnn(**SMALL)
+    return build_index(d, FaissFlat(d.dim), _models(), "test-4")
+
+
+def test_input_is_the_normalised_sketch_small_with_bright_strokes():
+    d = SketchCnn()
+    f = d.local_features(draw("square"))
+    assert f.shape == (1, 64 * 64) and f.dtype == np.uint8
+    img = f.reshape(64, 64)
+    assert img[0, 0] == 0 and img.max() > 128  # black page, bright strokes
+    assert uses_local_features(d) and d.uses_labels
+
+
+def test_augment_keeps_shape_and_range_and_follows_its_generator():
+    x = torch.from_numpy(np.stack([SketchCnn().local_features(draw(s)) for s in SHAPES]).astype(np.float32) / 255)
+    x = x.view(-1, 1, 64, 64)
+    a = augment(x, torch.Generator().manual_seed(1))
+    assert a.shape == x.shape and float(a.min()) >= 0 and float(a.max()) <= 1
+    assert torch.equal(a, augment(x, torch.Generator().manual_seed(1)))
+    assert not torch.equal(a, augment(x, torch.Generator().manual_seed(2)))
+    assert float((a - x).abs().mean()) > 0.01
+
+
+def test_the_index_build_trains_it_from_categories_and_models(index):
+    """Moved, shrunk, thicker queries find their shape: the index build passed the labels."""
+    for s in SHAPES:
+        hits = index.search(draw(s, scale=0.2, offset=(30, -20), width=4), k=2)
+        assert hits[0].category == s
+    vectors = index.descriptor.encode_many([index.descriptor.local_features(draw("star"))])
+    assert vectors.shape == (1, 16) and np.linalg.norm(vectors[0]) == pytest.approx(1.0, abs=1e-5)
+
+
+def test_training_needs_labels_of_two_categories():
+    d = SketchCnn(**SMALL)
+    with pytest.raises(ValueError, match="category and a model id"):
+        d.fit([draw("circle")] * 4)
+    with pytest.raises(ValueError, match="at least 2 categories"):
+        d.fit([draw("circle")] * 4, ["circle"] * 4, ["c/1", "c/1", "c/2", "c/2"])
+
+
+def test_unfitted_refuses_to_encode():
+    with pytest.raises(RuntimeError, match="not fitted"):
+        SketchCnn().compute(draw("circle"))
+
+
+def test_save_load_roundtrip(index, tmp_path):
+    files = index.descriptor.save(tmp_path)
+    assert sorted(files) == ["sketch_cnn.pt", "sketch_cnn_params.json"]
+    again = SketchCnn(**SMALL)
+    again.load(tmp_path)
+    img = draw("triangle", width=3)
+    np.testing.assert_allclose(again.compute(img), index.descriptor.compute(img), atol=1e-5)
+    with pytest.raises(ValueError, match="embedding"):
+        SketchCnn(**{**SMALL, "embedding": 32}).load(tmp_path)
+
+
+@pytest.mark.parametrize("kw", [{"input_size": 40}, {"norm_size": 32}, {"width": 2}, {"epochs": 0},
+                                {"lr": 0}, {"instance_weight": -1}])
+def test_bad_parameters_are_refused(kw):
+    with pytest.raises(ValueError, match="sketch-cnn"):
+        SketchCnn(**kw)
+
+
+def test_plugin_entry_point_creates_it():
+    d = plugins.create("cloudsketch.descriptors", "sketch-cnn", Descriptor, epochs=1)
+    assert isinstance(d, SketchCnn) and d.dim == 128
