@@ -91,7 +91,7 @@ def build_index(models: Path, out: Path, descriptor: str | None = None, backend:
         raise SystemExit(f"no models found in {models} (expected <Category>/<model>.<ext>)")
     view_set = view_set or cfg.view_set
     descriptor = descriptor or cfg.descriptor
-    desc_kw = {"vocab_size": vocab_size or cfg.vocab_size} if descriptor == "galif-bof" else {}
+    desc_kw = {"vocab_size": vocab_size or cfg.vocab_size} if descriptor in ("galif-bof", "galif-cnn") else {}
     from services.render.config import RenderConfig
     from services.render.server import load_config as render_config
 

@@ -1,0 +1,80 @@
+"""galif-bof and sketch-cnn side by side in one vector: the sum of their cosine similarities.
+
+Each part's vector is unit length; the index vector is [sqrt(w) * galif, sqrt(1 - w) * cnn], so an
+inner product is w * cos(galif-bof) + (1 - w) * cos(sketch-cnn). The two err differently: galif-bof
+matches the exact drawing (the right model and its view), the network what a category looks
+like (the right class from a crude doodle). On the 100 paper-class meshes, w = 0.5 kept galif-bof's
+synthetic scores and raised the doodles' nearest-neighbour rate from 0.59 to 0.67 (BENCHMARKS.md).
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .descriptor import Descriptor
+from .galif import GalifBof
+from .sketch_cnn import SketchCnn
+
+
+class GalifCnn(Descriptor):
+    name = "galif-cnn"
+    uses_labels = True  # for the network part
+
+    def __init__(self, galif_weight: float = 0.5, galif: dict | None = None, cnn: dict | None = None,
+                 vocab_size: int | None = None):
+        """galif, cnn: keyword arguments of the parts (what params() saved); vocab_size: galif's,
+        as `cloudsketch index build --vocab-size` passes it."""
+        if not 0 < galif_weight < 1:
+            raise ValueError(f"galif-cnn: galif_weight must be in (0, 1), got {galif_weight}")
+        self.galif_weight = float(galif_weight)
+        galif = dict(galif or {})
+        if vocab_size is not None:
+            galif["vocab_size"] = vocab_size
+        self.galif = GalifBof(**galif)
+        self.cnn = SketchCnn(**(cnn or {}))
+
+    @property
+    def dim(self) -> int:
+        return self.galif.dim + self.cnn.dim
+
+    @property
+    def fitted(self) -> bool:
+        return self.galif.fitted and self.cnn.fitted
+
+    def params(self) -> dict:
+        return {"galif_weight": self.galif_weight, "galif": self.galif.params(), "cnn": self.cnn.params()}
+
+    # --- the build's two stages, part by part ----------------------------------------------------
+    def local_features(self, image: np.ndarray) -> tuple:
+        return self.galif.local_features(image), self.cnn.local_features(image)
+
+    def compact(self, features: tuple) -> tuple:
+        return self.galif.compact(features[0]), features[1]
+
+    def fit(self, images: Iterable[np.ndarray], categories: Sequence[str] | None = None,
+            model_ids: Sequence[str] | None = None) -> None:
+        self.fit_from_features([self.local_features(img) for img in images], categories, model_ids)
+
+    def fit_from_features(self, feature_arrays: Sequence[tuple], categories: Sequence[str] | None = None,
+                          model_ids: Sequence[str] | None = None) -> None:
+        self.galif.fit_from_features([f[0] for f in feature_arrays])
+        self.cnn.fit_from_features([f[1] for f in feature_arrays], categories, model_ids)
+
+    def encode_many(self, feature_arrays: Sequence[tuple]) -> np.ndarray:
+        g = self.galif.encode_many([f[0] for f in feature_arrays])
+        c = self.cnn.encode_many([f[1] for f in feature_arrays])
+        w = self.galif_weight
+        return np.hstack([np.sqrt(w) * g, np.sqrt(1 - w) * c]).astype(np.float32)
+
+    def compute(self, image: np.ndarray) -> np.ndarray:
+        return self.encode_many([self.local_features(image)])[0]
+
+    # --- persistence: each part writes its own files into the index directory --------------------
+    def save(self, directory: Path) -> list[str]:
+        return self.galif.save(directory) + self.cnn.save(directory)
+
+    def load(self, directory: Path) -> None:
+        self.galif.load(directory)
+        self.cnn.load(directory)

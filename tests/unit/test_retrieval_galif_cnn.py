@@ -1,0 +1,57 @@
+"""GalifCnn: the two parts' cosines summed with their weights, trained and saved through the index."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services.retrieval.faiss_backend import FaissFlat
+from services.retrieval.galif_cnn import GalifCnn
+from services.retrieval.index import SketchIndex, build_index, uses_local_features
+
+from .test_retrieval_shapes import SHAPES, draw
+from .test_retrieval_sketch_cnn import SMALL, _models
+
+pytest.importorskip("torch")
+
+PARTS = {"galif": {"vocab_size": 32}, "cnn": SMALL}
+
+
+@pytest.fixture(scope="module")
+def index() -> SketchIndex:
+    d = GalifCnn(galif_weight=0.3, **PARTS)
+    return build_index(d, FaissFlat(d.dim), _models(), "test-4")
+
+
+def test_vector_is_both_parts_weighted(index):
+    d = index.descriptor
+    assert uses_local_features(d) and d.uses_labels and d.dim == 32 + 16
+    img = draw("star", width=3)
+    v = d.compute(img)
+    g, c = d.galif.compute(img), d.cnn.compute(img)
+    np.testing.assert_allclose(v, np.concatenate([np.sqrt(0.3) * g, np.sqrt(0.7) * c]), atol=1e-5)
+    other = draw("circle")
+    expected = 0.3 * float(g @ d.galif.compute(other)) + 0.7 * float(c @ d.cnn.compute(other))
+    assert float(v @ d.compute(other)) == pytest.approx(expected, abs=1e-5)
+
+
+def test_search_finds_the_shape(index):
+    for s in SHAPES:
+        assert index.search(draw(s, scale=0.2, offset=(30, -20), width=4), k=1)[0].category == s
+
+
+def test_index_save_and_load_rebuild_it_from_its_params(index, tmp_path):
+    index.save(tmp_path / "idx")
+    again = SketchIndex.load(tmp_path / "idx")
+    assert isinstance(again.descriptor, GalifCnn) and again.descriptor.params() == index.descriptor.params()
+    img = draw("triangle")
+    np.testing.assert_allclose(again.descriptor.compute(img), index.descriptor.compute(img), atol=1e-5)
+
+
+@pytest.mark.parametrize("w", [0.0, 1.0, 1.5])
+def test_weight_must_leave_room_for_both(w):
+    with pytest.raises(ValueError, match="galif_weight"):
+        GalifCnn(galif_weight=w)
+
+
+def test_vocab_size_from_the_build_reaches_the_galif_part():
+    assert GalifCnn(vocab_size=77).galif.vocab_size == 77
