@@ -47,7 +47,10 @@ def bench(data: Path, workers: int | None, queries: int, aligns: int) -> dict:
     store = ModelStore(models)
     ids = [e.id for e in store.list_models()]
     t0 = time.perf_counter()
-    build_index(models, work / "index", workers=workers, progress=False)
+    # The figures in BENCHMARKS.md are for the paper's configuration, kept fixed here so that they
+    # stay comparable whatever the defaults become.
+    build_index(models, work / "index", descriptor="galif-bof", view_set="opensse-102", workers=workers,
+                progress=False)
     build_s = time.perf_counter() - t0
 
     rng = np.random.default_rng(0)

@@ -144,19 +144,48 @@ def make_queries(index, query_set: str, models_dir: Path | str = DEFAULT_MODELS,
                 "camera": cam, "queries": per_model * len(chosen)}
 
 
+def part_index(index, part: str):
+    """A galif-cnn index searched with one part alone ('galif' or 'cnn'), from the same stored vectors
+    (each part's slice, renormalised), so a fused index and its parts answer the same queries."""
+    from services.retrieval.faiss_backend import FaissFlat
+    from services.retrieval.index import SketchIndex
+
+    fused = index.descriptor
+    if fused.name != "galif-cnn" or part not in ("galif", "cnn"):
+        raise ValueError(f"parts exist for galif-cnn indexes ('galif', 'cnn'), not {fused.name!r} / {part!r}")
+    desc = fused.galif if part == "galif" else fused.cnn
+    cut = slice(0, fused.galif.dim) if part == "galif" else slice(fused.galif.dim, None)
+    vectors = index.backend._index.reconstruct_n(0, index.backend.ntotal)[:, cut]
+    vectors /= np.maximum(np.linalg.norm(vectors, axis=1, keepdims=True), 1e-12)
+    out = SketchIndex.create(desc, FaissFlat(desc.dim), index.view_set, index.camera_params)
+    owners = index._views["model"]
+    for pos, m in enumerate(index.models):
+        rows = owners == pos
+        out.add_encoded(m.model_id, m.category, m.source, vectors[rows], index._views["direction"][rows], m.faces)
+    return out
+
+
 def run(index_dir: Path | str, query_set: str, models_dir: Path | str = DEFAULT_MODELS,
         quickdraw_dir: Path | str = DEFAULT_QUICKDRAW, seed: int = 0, per_model: int = 2,
-        progress: bool = False, **query_kw) -> dict:
+        progress: bool = False, parts: bool = False, **query_kw) -> dict:
     """Evaluate the index in index_dir on a query set ('synthetic' or 'human'); returns the results
-    (what the CLI writes as JSON). query_kw: see make_queries."""
+    (what the CLI writes as JSON). parts: a galif-cnn index's parts answer the same queries too
+    (result["parts"]). query_kw: see make_queries."""
     from services.retrieval.index import SketchIndex
 
     t0 = time.perf_counter()
     index = SketchIndex.load(index_dir)
     load_s = time.perf_counter() - t0
     queries, described = make_queries(index, query_set, models_dir, quickdraw_dir, seed, per_model, **query_kw)
+    if parts:
+        queries = list(queries)
     t0 = time.perf_counter()
     result = evaluate(index, queries, progress=progress)
+    if parts:
+        result["parts"] = {}
+        for part in ("galif", "cnn"):
+            sub = evaluate(part_index(index, part), queries)
+            result["parts"][part] = {k: sub[k] for k in ("mean", "per_class", "class_mean", "pr")}
     result["timing"].update(index_load_s=round(load_s, 2), total_s=round(time.perf_counter() - t0, 2))
     result["queries"] = {**described, "queries": result["mean"]["queries"]}
     result["index"] = {"dir": str(index_dir), **index.info(),
@@ -370,6 +399,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, help="results JSON")
     p.add_argument("--plots", type=Path, help="directory for PNG plots")
     p.add_argument("--compare", type=Path, nargs="+", help="plot these results JSON files together")
+    p.add_argument("--parts", action="store_true", help="galif-cnn index: measure each part alone too")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
     if a.compare:
@@ -382,7 +412,7 @@ def main(argv=None) -> int:
         return 0
     if a.index is None:
         p.error("--index is required (or --compare)")
-    result = run(a.index, a.queries, a.models, a.quickdraw, a.seed, a.per_model, progress=not a.quiet,
+    result = run(a.index, a.queries, a.models, a.quickdraw, a.seed, a.per_model, progress=not a.quiet, parts=a.parts,
                  min_offset_deg=a.min_offset, max_offset_deg=a.max_offset or None, perturb=not a.clean,
                  line_widths=tuple(int(w) for w in a.line_widths.split(",")),
                  human_width=a.human_width, human_scale_to=a.human_scale,
@@ -391,6 +421,9 @@ def main(argv=None) -> int:
     if a.label:
         result["label"] = a.label
     print(table(result))
+    for part, sub in result.get("parts", {}).items():
+        print(f"part {part}: " + "  ".join(f"{k} {sub['mean'][k]:.3f}" for k in TABLE_MEASURES
+                                          if sub["mean"].get(k) is not None))
     save_results(a.out, result)
     if a.plots:
         for path in write_plots([result], a.plots, stem=f"retrieval_{a.queries}"):

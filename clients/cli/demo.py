@@ -29,7 +29,11 @@ def cache_dir() -> Path:
 
 
 def _fingerprint(models: Path) -> str:
-    h = hashlib.sha256()
+    """Of the model files and the index build's configured defaults (a changed default rebuilds)."""
+    from services.retrieval.server import load_config
+
+    cfg = load_config()
+    h = hashlib.sha256(f"{cfg.descriptor}:{cfg.view_set}:{cfg.line_mode}:{cfg.vocab_size}".encode())
     for p in sorted(models.rglob("*")):
         if p.is_file() and not p.name.startswith("."):
             st = p.stat()

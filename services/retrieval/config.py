@@ -12,7 +12,9 @@ class RetrievalConfig(ServiceConfig):
     index_dir: Path | None = None  # written by `cloudsketch index build`
     descriptor: str = "galif-bof"  # entry point in cloudsketch.descriptors (index build default)
     backend: str = "faiss-flat"  # entry point in cloudsketch.index_backends
-    view_set: str = "opensse-102"
+    # OpenSSE's 102 plus two rings near the poles (services.core.views.polar_142); "opensse-102" is
+    # the paper's set, the baseline measured beside it in BENCHMARKS.md.
+    view_set: str = "polar-142"
     line_mode: str = "contours+creases"
     vocab_size: int = 1000
     render_address: str = "127.0.0.1:50051"  # AddModels renders new models there

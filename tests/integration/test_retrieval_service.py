@@ -14,11 +14,12 @@ from services.core import formats
 from services.core.camera import Camera
 from services.core.geometry import normalize_mesh
 from services.core.limits import Limits
-from services.core.views import opensse_102
+from services.core.views import view_set
 from services.render.line_drawing import draw
 from services.render.pyrender_renderer import PyrenderRenderer
 from services.render.server import RenderService
 from services.render.server import load_config as render_config
+from services.retrieval.config import RetrievalConfig
 from services.retrieval.index import IndexIntegrityError
 from services.retrieval.server import RetrievalService, load_config
 
@@ -42,18 +43,19 @@ def _png(image) -> common_pb2.Image:
 
 
 def _random_off_grid_direction(rng) -> np.ndarray:
-    grid = opensse_102()
+    grid = view_set(RetrievalConfig().view_set)  # the integration index's (the default)
     while True:
         d = rng.normal(size=3)
         d /= np.linalg.norm(d)
-        if np.degrees(np.arccos(np.clip(grid @ d, -1, 1))).min() > 3.0:  # not one of the 102
+        if np.degrees(np.arccos(np.clip(grid @ d, -1, 1))).min() > 3.0:  # not one of the index's
             return d
 
 
 def test_health_reflection_and_info(retrieval_address, channel_to, stub):
     assert_health_and_reflection(channel_to(retrieval_address), "cloudsketch.v1.Retrieval")
     info = stub.GetIndexInfo(retrieval_pb2.GetIndexInfoRequest(), timeout=5)
-    assert (info.models, info.views, info.descriptor) == (20, 20 * 102, "galif-bof")
+    default = RetrievalConfig()
+    assert (info.models, info.views, info.descriptor) == (20, 20 * len(view_set(default.view_set)), default.descriptor)
     assert sorted(info.categories) == list(INDEX_CLASSES)
 
 

@@ -55,3 +55,19 @@ def test_weight_must_leave_room_for_both(w):
 
 def test_vocab_size_from_the_build_reaches_the_galif_part():
     assert GalifCnn(vocab_size=77).galif.vocab_size == 77
+
+
+@pytest.mark.parametrize("part", ["galif", "cnn"])
+def test_bench_part_index_searches_with_one_part_alone(index, part):
+    from bench.eval_retrieval import part_index
+
+    sub = part_index(index, part)
+    d = getattr(index.descriptor, part)
+    assert sub.descriptor is d and sub.model_count == index.model_count and len(sub) == len(index)
+    query = draw("square", width=3)
+    hit = sub.search(query, k=1)[0]
+    model = next(m for m in _models() if m.model_id == hit.model_id)
+    best = max(float(d.compute(query) @ d.compute(view)) for view in model.drawings)
+    assert hit.score == pytest.approx(best, abs=1e-4)
+    with pytest.raises(ValueError, match="galif-cnn"):
+        part_index(sub, "galif")
