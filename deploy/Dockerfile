@@ -29,6 +29,9 @@ RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml
         > /tmp/requirements.txt \
     && pip install -c constraints.txt -r /tmp/requirements.txt \
     && rm /tmp/requirements.txt
+# PyTorch for the default descriptor (galif-cnn: index build and search), the CPU build: PyPI's
+# default wheel is a CUDA build of several GB.
+RUN pip install -c constraints.txt --index-url https://download.pytorch.org/whl/cpu torch
 
 # The project itself, then pyrender without its dependencies as the Makefile does: its metadata
 # pins PyOpenGL 3.1.0 (broken OSMesa path); its real dependencies are in pyproject.toml. The checks

@@ -10,7 +10,9 @@ from services.core.config import ServiceConfig
 class RetrievalConfig(ServiceConfig):
     port: int = 50052
     index_dir: Path | None = None  # written by `cloudsketch index build`
-    descriptor: str = "galif-bof"  # entry point in cloudsketch.descriptors (index build default)
+    # Entry point in cloudsketch.descriptors (the index build's default). galif-cnn: galif-bof and a
+    # small CNN trained at build time, their cosines summed; "galif-bof" is the paper's (OpenSSE's).
+    descriptor: str = "galif-cnn"
     backend: str = "faiss-flat"  # entry point in cloudsketch.index_backends
     # OpenSSE's 102 plus two rings near the poles (services.core.views.polar_142); "opensse-102" is
     # the paper's set, the baseline measured beside it in BENCHMARKS.md.
