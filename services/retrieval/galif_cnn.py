@@ -2,9 +2,10 @@
 
 Each part's vector is unit length; the index vector is [sqrt(w) * galif, sqrt(1 - w) * cnn], so an
 inner product is w * cos(galif-bof) + (1 - w) * cos(sketch-cnn). The two err differently: galif-bof
-matches the exact drawing (the right model and its view), the network what a category looks
-like (the right class from a crude doodle). On the 100 paper-class meshes, w = 0.5 kept galif-bof's
-synthetic scores and raised the doodles' nearest-neighbour rate from 0.59 to 0.67 (BENCHMARKS.md).
+matches the exact drawing (the right model and its view: instance top-1), the network what a
+category looks like across views (class-level ranking). On the 300 PSB meshes' synthetic sketches,
+w = 0.5 raised mAP from 0.56 to 0.69 and kept top-1 (0.83); on Quick, Draw! doodles it gained little
+(mAP 0.34 -> 0.35). BENCHMARKS.md has the figures.
 """
 from __future__ import annotations
 

@@ -4,9 +4,10 @@ No downloaded weights: `cloudsketch index build` trains it on every rendered vie
 model, labelled with the model's category and with the model itself (two cosine-softmax heads on
 one embedding), under sketch-like augmentation applied on the fly: affine jitter, a smooth random
 warp (the wobble of a hand), broken strokes, thicker and fainter pens. The embedding (L2-normalised)
-is the index vector, so search is a cosine similarity as for every descriptor. Category labels
-make it learn what makes a chair a chair across views and models, which is what a crude doodle
-shares with a rendered chair; the instance head keeps models of one class apart.
+is the index vector, so search is a cosine similarity as for every descriptor. The category head
+makes views of one class close whatever the view, the instance head keeps models of a class apart.
+Measured: strong on class-level ranking of drawings like the database's, weak on the exact model
+and on Quick, Draw! doodles; galif-cnn pairs it with galif-bof (BENCHMARKS.md).
 
 Input: the shared sketch normalisation (services.retrieval.sketch_norm) at norm_size, then an
 area resize to input_size, strokes bright on black. PyTorch is needed to build and to search.
