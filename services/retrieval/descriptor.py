@@ -13,7 +13,9 @@ class Descriptor(ABC):
 
     Vectors are float32 and L2-normalised, so an inner product is a cosine similarity.
     A descriptor that learns (a vocabulary, a network) is fitted on database drawings, saved
-    into the index directory and loaded from it.
+    into the index directory and loaded from it. One that learns from the database's labels sets
+    `uses_labels = True`: the index build then passes `categories=` and `model_ids=` (one per
+    drawing) to fit / fit_from_features. Models added later (AddModels) are only encoded.
     """
 
     name: str = "abstract"
