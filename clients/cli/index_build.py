@@ -47,6 +47,14 @@ def make_descriptor(name: str, **kw) -> Descriptor:
     return plugins.create("cloudsketch.descriptors", name, Descriptor, **kw)
 
 
+def _takes(descriptor: str, argument: str) -> bool:
+    """Whether the descriptor plugin's constructor accepts `argument` (e.g. --vocab-size)."""
+    import inspect
+
+    cls = plugins.load_class("cloudsketch.descriptors", descriptor, Descriptor)
+    return argument in inspect.signature(cls).parameters
+
+
 _worker: dict = {}
 
 
@@ -91,7 +99,7 @@ def build_index(models: Path, out: Path, descriptor: str | None = None, backend:
         raise SystemExit(f"no models found in {models} (expected <Category>/<model>.<ext>)")
     view_set = view_set or cfg.view_set
     descriptor = descriptor or cfg.descriptor
-    desc_kw = {"vocab_size": vocab_size or cfg.vocab_size} if descriptor in ("galif-bof", "galif-cnn") else {}
+    desc_kw = {"vocab_size": vocab_size or cfg.vocab_size} if _takes(descriptor, "vocab_size") else {}
     from services.render.config import RenderConfig
     from services.render.server import load_config as render_config
 

@@ -212,7 +212,7 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
         t0 = time.perf_counter()
         timings = {}
         if cloud is None:  # retrieval-only session: the model stays in model space
-            pose, fitness, rmse, iters = np.eye(4), 0.0, 0.0, 0
+            pose, fitness, rmse, iters, fit = np.eye(4), 0.0, 0.0, 0, {}
         else:
             fit = hit.get("fit")  # aligned already by the re-ranking
             if fit is None:
@@ -228,7 +228,7 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
             timings["overlay_s"] = time.perf_counter() - t1
         chosen = {"hit_index": int(request.hit_index), "model_id": hit["model_id"], "score": hit["score"],
                   "pose": pose.ravel().tolist(), "fitness": fitness, "inlier_rmse": rmse, "icp_iterations": iters,
-                  "fit_error": fit.get("fit_error", 0.0) if cloud is not None else 0.0}
+                  "fit_error": fit.get("fit_error", 0.0)}
 
         def record(d):
             target = d["iterations"][it["index"]]
