@@ -6,10 +6,12 @@
     python -m bench.eval_retrieval --compare a.json b.json --plots DIR   # plots of several runs
 
 Each query ranks every model of the index (index.search with k = number of models); a model's
-score is its best view's. Prints a table (means over queries, per-class NN) and writes JSON with
-the measures, per-class figures, the precision-recall curve, timings, every query's outcome, and
-the command, data, seed and machine. Plots (precision-recall curves, per-class NN bars) are PNGs
-drawn with OpenCV (matplotlib is not a dependency of the project).
+score is its best view's, blended with its category's as the retrieval service does
+(--class-pooling, services.retrieval.class_pooling; 0 for the models' own scores). Prints a table
+(means over queries, per-class NN) and writes JSON with the measures, per-class figures, the
+precision-recall curve, timings, every query's outcome, and the command, data, seed and machine.
+Plots (precision-recall curves, per-class NN bars) are PNGs drawn with OpenCV (matplotlib is not a
+dependency of the project).
 """
 from __future__ import annotations
 
@@ -35,6 +37,8 @@ from bench.queries import (
     synthetic_queries,
 )
 from bench.report import machine, save_results
+from services.retrieval.class_pooling import ClassPooling
+from services.retrieval.config import RetrievalConfig
 
 # OpenSSE (C++ tools, default parameters, 1000 words) on quickdraw_dev, 380 models (issue 4).
 OPENSSE_QUICKDRAW = {"nn": 0.335, "ft": 0.238, "st": 0.368, "e": 0.250, "dcg": 0.564, "map": 0.258}
@@ -48,10 +52,10 @@ def _angle_deg(a, b) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, c))))
 
 
-def evaluate(index, queries: Iterable[Query], progress: bool = False) -> dict:
+def evaluate(index, queries: Iterable[Query], progress: bool = False, pooling=None) -> dict:
     """Rank all models of `index` for every query and measure. Queries of a class the index does
     not hold are skipped (counted); a query the descriptor cannot encode (no strokes) gets an
-    empty ranking, so it scores 0."""
+    empty ranking, so it scores 0. pooling: a ClassPooling the ranking uses (as the service does)."""
     models = index.models
     n_models = len(models)
     class_size = Counter(m.category for m in models)
@@ -72,7 +76,7 @@ def evaluate(index, queries: Iterable[Query], progress: bool = False) -> dict:
         t0 = time.perf_counter()
         error = None
         try:
-            hits = index.search(q.image, k=n_models)
+            hits = index.search(q.image, k=n_models, pooling=pooling)
         except ValueError as exc:  # e.g. "sketch has no strokes"
             hits, error = [], str(exc)
             failed += 1
@@ -167,11 +171,14 @@ def part_index(index, part: str):
 
 def run(index_dir: Path | str, query_set: str, models_dir: Path | str = DEFAULT_MODELS,
         quickdraw_dir: Path | str = DEFAULT_QUICKDRAW, seed: int = 0, per_model: int = 2,
-        progress: bool = False, parts: bool = False, **query_kw) -> dict:
+        progress: bool = False, parts: bool = False, pooling=None, **query_kw) -> dict:
     """Evaluate the index in index_dir on a query set ('synthetic' or 'human'); returns the results
     (what the CLI writes as JSON). parts: a galif-cnn index's parts answer the same queries too
-    (result["parts"]). query_kw: see make_queries."""
+    (result["parts"]). pooling: the ClassPooling to rank with (default: the retrieval service's
+    configured default). query_kw: see make_queries."""
     from services.retrieval.index import SketchIndex
+
+    pooling = RetrievalConfig().pooling if pooling is None else pooling
 
     t0 = time.perf_counter()
     index = SketchIndex.load(index_dir)
@@ -180,16 +187,17 @@ def run(index_dir: Path | str, query_set: str, models_dir: Path | str = DEFAULT_
     if parts:
         queries = list(queries)
     t0 = time.perf_counter()
-    result = evaluate(index, queries, progress=progress)
+    result = evaluate(index, queries, progress=progress, pooling=pooling)
     if parts:
         result["parts"] = {}
         for part in ("galif", "cnn"):
-            sub = evaluate(part_index(index, part), queries)
+            sub = evaluate(part_index(index, part), queries, pooling=pooling)
             result["parts"][part] = {k: sub[k] for k in ("mean", "per_class", "class_mean", "pr")}
     result["timing"].update(index_load_s=round(load_s, 2), total_s=round(time.perf_counter() - t0, 2))
     result["queries"] = {**described, "queries": result["mean"]["queries"]}
     result["index"] = {"dir": str(index_dir), **index.info(),
                        "descriptor_params": getattr(index.descriptor, "params", dict)()}
+    result["class_pooling"] = {"weight": pooling.weight, "top": pooling.top}
     result["machine"] = machine()
     result["date"] = time.strftime("%Y-%m-%d %H:%M")
     if query_set == "human":
@@ -400,6 +408,11 @@ def main(argv=None) -> int:
     p.add_argument("--plots", type=Path, help="directory for PNG plots")
     p.add_argument("--compare", type=Path, nargs="+", help="plot these results JSON files together")
     p.add_argument("--parts", action="store_true", help="galif-cnn index: measure each part alone too")
+    p.add_argument("--class-pooling", type=float, default=None,
+                   help="weight of the category's score in each model's (default: the retrieval service's, "
+                        f"{RetrievalConfig.class_pooling}; 0: models' own scores)")
+    p.add_argument("--class-pooling-top", type=int, default=RetrievalConfig.class_pooling_top,
+                   help="a category's score is the mean of its this many best models")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
     if a.compare:
@@ -412,7 +425,13 @@ def main(argv=None) -> int:
         return 0
     if a.index is None:
         p.error("--index is required (or --compare)")
+    weight = RetrievalConfig.class_pooling if a.class_pooling is None else a.class_pooling
+    try:
+        pooling = ClassPooling(weight, a.class_pooling_top)
+    except ValueError as exc:
+        p.error(str(exc))
     result = run(a.index, a.queries, a.models, a.quickdraw, a.seed, a.per_model, progress=not a.quiet, parts=a.parts,
+                 pooling=pooling,
                  min_offset_deg=a.min_offset, max_offset_deg=a.max_offset or None, perturb=not a.clean,
                  line_widths=tuple(int(w) for w in a.line_widths.split(",")),
                  human_width=a.human_width, human_scale_to=a.human_scale,

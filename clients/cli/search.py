@@ -20,11 +20,14 @@ def _hit_json(model_id, category, score, view_index, direction) -> dict:
 def _in_process(args):
     from services.core import formats
     from services.retrieval.index import SketchIndex
+    from services.retrieval.server import load_config
 
     index = SketchIndex.load(args.index)
+    pooling = load_config(args.config).pooling  # rank as the retrieval service does
 
     def search(path):
-        hits = index.search(formats.load_image(path, name=str(path)), k=args.top, category=args.category or None)
+        hits = index.search(formats.load_image(path, name=str(path)), k=args.top, category=args.category or None,
+                            pooling=pooling)
         return [_hit_json(h.model_id, h.category, h.score, h.view_index, h.direction) for h in hits]
 
     return search, lambda: None

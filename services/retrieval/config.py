@@ -5,6 +5,8 @@ from pathlib import Path
 
 from services.core.config import ServiceConfig
 
+from .class_pooling import ClassPooling
+
 
 @dataclass(frozen=True)
 class RetrievalConfig(ServiceConfig):
@@ -19,7 +21,15 @@ class RetrievalConfig(ServiceConfig):
     view_set: str = "polar-142"
     line_mode: str = "contours+creases"
     vocab_size: int = 1000
+    # Class pooling (services.retrieval.class_pooling): each model's score blended with its
+    # category's `class_pooling_top` best; 0 ranks models by their own scores alone.
+    class_pooling: float = 0.7
+    class_pooling_top: int = 4
     render_address: str = "127.0.0.1:50051"  # AddModels renders new models there
     # FAISS threads per search: gRPC already serves queries in parallel, and small searches
     # gain nothing from OpenMP while oversubscribed cores lose a lot.
     search_threads: int = 1
+
+    @property
+    def pooling(self) -> ClassPooling:
+        return ClassPooling(self.class_pooling, self.class_pooling_top)

@@ -32,6 +32,7 @@ from services.core import plugins
 from services.core.camera import DEFAULT_DISTANCE, Camera
 
 from .backend import IndexBackend
+from .class_pooling import ClassPooling, pooled_scores
 from .descriptor import Descriptor
 
 FORMAT_VERSION = 1
@@ -226,17 +227,19 @@ class SketchIndex:
 
     # --- search -------------------------------------------------------------------------------
     def search(self, sketch: np.ndarray, k: int = 10, category: str | None = None,
-               views_per_model: int = 1) -> list[Hit]:
+               views_per_model: int = 1, pooling: ClassPooling | None = None) -> list[Hit]:
         """The k best models for a sketch, best first (a model scores its best view's cosine).
 
         views_per_model > 1 returns up to that many hits (distinct views, best first) per model,
-        grouped by model. category restricts to one category (exact, case-sensitive).
+        grouped by model. category restricts to one category (exact, case-sensitive). pooling
+        blends each model's score with its category's (services.retrieval.class_pooling); hits
+        then carry the blended scores. It has no effect within one category.
         """
         self._check_query(k, category, views_per_model)
-        return self.search_vector(self.descriptor.compute(sketch), k, category, views_per_model)
+        return self.search_vector(self.descriptor.compute(sketch), k, category, views_per_model, pooling)
 
     def search_vector(self, vector: np.ndarray, k: int = 10, category: str | None = None,
-                      views_per_model: int = 1) -> list[Hit]:
+                      views_per_model: int = 1, pooling: ClassPooling | None = None) -> list[Hit]:
         self._check_query(k, category, views_per_model)
         q = np.asarray(vector, dtype=np.float32).reshape(1, -1)
         with self._lock:
@@ -244,6 +247,8 @@ class SketchIndex:
             total = self.backend.ntotal
             if total == 0:
                 return []
+            if pooling is not None and pooling.active and allowed is None:
+                return self._search_pooled(q, k, views_per_model, pooling)
             # Rows are views, so the top rows may hold few models: widen until k models are whole.
             rows_wanted = min(total, max(256, 8 * k * views_per_model))
             while True:
@@ -252,6 +257,28 @@ class SketchIndex:
                 if (found >= k and complete) or rows_wanted >= total:
                     return hits
                 rows_wanted = min(total, rows_wanted * 4)
+
+    def _search_pooled(self, q: np.ndarray, k: int, per_model: int, pooling: ClassPooling) -> list[Hit]:
+        # Every row is scored: a category's score needs its best models wherever they rank.
+        scores, rows = self.backend.search(q, self.backend.ntotal)
+        keep = rows[0] >= 0
+        scores, rows = scores[0][keep].astype(np.float64), rows[0][keep]
+        models = self._views["model"][rows]
+        present, first = np.unique(models, return_index=True)  # rows are best first
+        blended = pooled_scores(scores[first], self._model_category[present], pooling)
+        class_part = blended - (1.0 - pooling.weight) * scores[first]  # weight * the category's score
+        shift = dict(zip(present.tolist(), class_part.tolist(), strict=True))
+        by_model = np.argsort(models, kind="stable")  # each model's rows, still best first
+        starts = np.searchsorted(models[by_model], present)
+        hits = []
+        for pos in np.argsort(-blended, kind="stable")[:k]:
+            m = int(present[pos])
+            for i in by_model[starts[pos]:starts[pos] + per_model]:
+                if models[i] != m:
+                    break
+                score = (1.0 - pooling.weight) * float(scores[i]) + shift[m]
+                hits.append(self._hit(int(rows[i]), score))
+        return hits
 
     def _check_query(self, k: int, category: str | None, views_per_model: int) -> None:
         if not isinstance(k, (int, np.integer)) or k < 1:

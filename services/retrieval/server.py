@@ -33,6 +33,7 @@ def hit_to_proto(hit, index: SketchIndex) -> retrieval_pb2.Hit:
 class RetrievalServicer(retrieval_pb2_grpc.RetrievalServicer):
     def __init__(self, config: RetrievalConfig, index: SketchIndex, store: ModelStore | None):
         self.config, self.index, self.store = config, index, store
+        self.pooling = config.pooling  # raises on a bad class_pooling setting, before serving
         self._channel = make_channel(config.render_address, config.limits.max_message_bytes)
         self._render = render_pb2_grpc.RenderStub(self._channel)
 
@@ -43,7 +44,7 @@ class RetrievalServicer(retrieval_pb2_grpc.RetrievalServicer):
         if not request.sketch.data:
             raise InvalidArgument("sketch.data is empty")
         sketch = formats.load_image(request.sketch.data, name="sketch", limits=limits)
-        hits = self.index.search(sketch, k=k, category=request.category or None)
+        hits = self.index.search(sketch, k=k, category=request.category or None, pooling=self.pooling)
         return retrieval_pb2.SearchResponse(hits=[hit_to_proto(h, self.index) for h in hits])
 
     def AddModels(self, request, context):

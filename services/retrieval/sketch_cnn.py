@@ -2,9 +2,11 @@
 
 No downloaded weights: `cloudsketch index build` trains it on every rendered view of every
 model, labelled with the model's category and with the model itself (two cosine-softmax heads on
-one embedding), under sketch-like augmentation applied on the fly: affine jitter, a smooth random
-warp (the wobble of a hand), broken strokes, thicker and fainter pens. The embedding (L2-normalised)
-is the index vector, so search is a cosine similarity as for every descriptor. The category head
+one embedding), under sketch-like augmentation applied on the fly: a share of the drawings redrawn
+as doodles (services.retrieval.doodle_abstraction: the outline, thin parts as single strokes),
+affine jitter, a smooth random warp (the wobble of a hand), broken strokes, thicker and fainter
+pens. The embedding (L2-normalised) is the index vector, so search is a cosine similarity as for
+every descriptor. The category head
 makes views of one class close whatever the view, the instance head keeps models of a class apart.
 Measured: strong on class-level ranking of drawings like the database's, weak on the exact model
 and on Quick, Draw! doodles; galif-cnn pairs it with galif-bof (BENCHMARKS.md).
@@ -24,6 +26,7 @@ import cv2
 import numpy as np
 
 from .descriptor import Descriptor, check_saved_params
+from .doodle_abstraction import doodle_abstraction
 from .sketch_norm import normalize_sketch
 
 WEIGHTS_FILE = "sketch_cnn.pt"
@@ -45,12 +48,13 @@ class SketchCnn(Descriptor):
 
     def __init__(self, input_size: int = 64, norm_size: int = 128, margin: float = 0.05, stroke_width: int = 3,
                  width: int = 32, embedding: int = 128, epochs: int = 6, batch_size: int = 128, lr: float = 3e-3,
-                 instance_weight: float = 0.5, logit_scale: float = 16.0, seed: int = 0):
+                 instance_weight: float = 0.5, logit_scale: float = 16.0, doodle_share: float = 0.5, seed: int = 0):
         self.input_size, self.norm_size, self.margin = int(input_size), int(norm_size), float(margin)
         self.stroke_width, self.width, self.embedding = int(stroke_width), int(width), int(embedding)
         # Training-only settings: they shape the learnt weights, which are saved (not in params()).
         self.epochs, self.batch_size, self.lr = int(epochs), int(batch_size), float(lr)
         self.instance_weight, self.logit_scale, self.seed = float(instance_weight), float(logit_scale), int(seed)
+        self.doodle_share = float(doodle_share)  # of the training drawings, redrawn as doodles
         self.validate()
         self._net = None
 
@@ -63,6 +67,7 @@ class SketchCnn(Descriptor):
             (self.epochs >= 1 and self.batch_size >= 2, "epochs must be >= 1 and batch_size >= 2"),
             (self.lr > 0 and self.logit_scale > 0, "lr and logit_scale must be > 0"),
             (0 <= self.instance_weight, f"instance_weight must be >= 0, got {self.instance_weight}"),
+            (0 <= self.doodle_share <= 1, f"doodle_share must be in [0, 1], got {self.doodle_share}"),
         ]
         for ok, message in checks:
             if not ok:
@@ -82,19 +87,23 @@ class SketchCnn(Descriptor):
 
     def training_params(self) -> dict:
         return {"epochs": self.epochs, "batch_size": self.batch_size, "lr": self.lr,
-                "instance_weight": self.instance_weight, "logit_scale": self.logit_scale, "seed": self.seed}
+                "instance_weight": self.instance_weight, "logit_scale": self.logit_scale,
+                "doodle_share": self.doodle_share, "seed": self.seed}
 
     # --- input -----------------------------------------------------------------------------
     def local_features(self, image: np.ndarray) -> np.ndarray:
-        """(1, input_size^2) uint8: the normalised sketch, strokes bright (the build keeps these)."""
+        """(2, input_size^2) uint8, strokes bright: the normalised sketch, and the same drawn as a
+        doodle (what training mixes in; the build keeps both, encoding uses the first)."""
+        return np.stack([self._input(image), self._input(doodle_abstraction(image))])
+
+    def _input(self, image: np.ndarray) -> np.ndarray:
         norm = normalize_sketch(image, size=self.norm_size, margin=self.margin, thin=True,
                                 stroke_width=self.stroke_width)
-        small = cv2.resize(255 - norm, (self.input_size, self.input_size), interpolation=cv2.INTER_AREA)
-        return small.reshape(1, -1)
+        return cv2.resize(255 - norm, (self.input_size, self.input_size), interpolation=cv2.INTER_AREA).reshape(-1)
 
-    def _tensor(self, feature_arrays: Sequence[np.ndarray]):
+    def _tensor(self, feature_arrays: Sequence[np.ndarray], row: int = 0):
         torch = _torch()
-        x = np.concatenate([np.asarray(a, dtype=np.uint8).reshape(-1, self.input_size ** 2) for a in feature_arrays])
+        x = np.stack([np.asarray(a, dtype=np.uint8).reshape(-1, self.input_size ** 2)[row] for a in feature_arrays])
         return torch.from_numpy(x.astype(np.float32) / 255.0).view(-1, 1, self.input_size, self.input_size)
 
     # --- training ----------------------------------------------------------------------------
@@ -116,7 +125,8 @@ class SketchCnn(Descriptor):
         threads = torch.get_num_threads()
         torch.set_num_threads(max(1, os.cpu_count() or 1))
         try:
-            net = _train(self, self._tensor(feature_arrays), torch.from_numpy(cat), torch.from_numpy(inst),
+            doodles = self._tensor(feature_arrays, row=1) if self.doodle_share > 0 else None
+            net = _train(self, self._tensor(feature_arrays), doodles, torch.from_numpy(cat), torch.from_numpy(inst),
                          len(cat_names), int(inst.max()) + 1)
         finally:
             torch.set_num_threads(threads)
@@ -171,7 +181,8 @@ def _embedding_net(d: SketchCnn):
     return nn.Sequential(*layers, nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Linear(8 * w, d.embedding))
 
 
-def _train(d: SketchCnn, x, cat, inst, n_cat: int, n_inst: int):
+def _train(d: SketchCnn, x, doodles, cat, inst, n_cat: int, n_inst: int):
+    """x: the drawings (N, 1, S, S); doodles: the same as doodles, or None (doodle_share 0)."""
     torch = _torch()
     f = torch.nn.functional
     net = _embedding_net(d)
@@ -189,7 +200,11 @@ def _train(d: SketchCnn, x, cat, inst, n_cat: int, n_inst: int):
             idx = order[start:start + d.batch_size]
             if len(idx) < 2:  # BatchNorm needs two samples
                 continue
-            emb = f.normalize(net(augment(x[idx], gen)), dim=1)
+            batch = x[idx]
+            if doodles is not None:
+                swap = torch.rand(len(idx), generator=gen) < d.doodle_share
+                batch = torch.where(swap[:, None, None, None], doodles[idx], batch)
+            emb = f.normalize(net(augment(batch, gen)), dim=1)
             loss = sum(weight * f.cross_entropy(d.logit_scale * emb @ f.normalize(h, dim=1).T, y, label_smoothing=0.1)
                        for h, y, weight in ((heads[0], cat[idx], 1.0), (heads[1], inst[idx], d.instance_weight))
                        if weight > 0)

@@ -128,8 +128,10 @@ class _FakeIndex:
         self.models = [ModelEntry(f"{c}/{i}", c, "", None, 1) for c, i in
                        (("A", 1), ("A", 2), ("B", 3), ("B", 4))]
 
-    def search(self, image, k):
+    def search(self, image, k, pooling=None):
         from services.retrieval.index import Hit
+
+        assert pooling is None  # evaluate passes what it is given
 
         if not (image < 128).any():
             raise ValueError("sketch has no strokes")

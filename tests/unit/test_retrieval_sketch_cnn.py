@@ -6,6 +6,7 @@ import pytest
 
 from services.core import plugins
 from services.retrieval.descriptor import Descriptor
+from services.retrieval.doodle_abstraction import doodle_abstraction
 from services.retrieval.faiss_backend import FaissFlat
 from services.retrieval.index import ModelDrawings, SketchIndex, build_index, uses_local_features
 from services.retrieval.sketch_cnn import SketchCnn, augment
@@ -29,21 +30,42 @@ def _models() -> list[ModelDrawings]:
 
 @pytest.fixture(scope="module")
 def index() -> SketchIndex:
-    d = SketchCnn(**SMALL)
+    # Plain drawings only: this checks the labels' path through the build; doodles have their test.
+    d = SketchCnn(**SMALL, doodle_share=0.0)
     return build_index(d, FaissFlat(d.dim), _models(), "test-4")
 
 
-def test_input_is_the_normalised_sketch_small_with_bright_strokes():
+def test_input_is_the_normalised_sketch_small_with_bright_strokes_and_its_doodle():
     d = SketchCnn()
-    f = d.local_features(draw("square"))
-    assert f.shape == (1, 64 * 64) and f.dtype == np.uint8
-    img = f.reshape(64, 64)
+    sketch = draw("star")
+    f = d.local_features(sketch)
+    assert f.shape == (2, 64 * 64) and f.dtype == np.uint8
+    img = f[0].reshape(64, 64)
     assert img[0, 0] == 0 and img.max() > 128  # black page, bright strokes
+    np.testing.assert_array_equal(f[1], d.local_features(doodle_abstraction(sketch))[0])
+    assert not np.array_equal(f[0], f[1])  # the star's points became single strokes
     assert uses_local_features(d) and d.uses_labels
 
 
+def test_training_learns_from_the_doodles_it_mixes_in():
+    """Plain rows carry nothing (one blank-ish image for every class), doodle rows the shapes:
+    only training that uses the doodle rows can tell the classes apart."""
+    d = SketchCnn(**SMALL, doodle_share=1.0)
+    dot = d._input(draw("circle", scale=0.05))
+    feats, cats, ids = [], [], []
+    for s in SHAPES:
+        for i, view in enumerate(views_of(s)):
+            feats.append(np.stack([dot, d._input(view)]))
+            cats.append(s)
+            ids.append(f"{s}/{i % 2}")
+    d.fit_from_features(feats, cats, ids)
+    queries = d.encode_many([np.stack([d._input(draw(s, width=3)), dot]) for s in SHAPES])
+    protos = d.encode_many([np.stack([d._input(v), dot]) for s in SHAPES for v in views_of(s)[:1]])
+    assert (np.argmax(queries @ protos.T, axis=1) == np.arange(len(SHAPES))).all()
+
+
 def test_augment_keeps_shape_and_range_and_follows_its_generator():
-    x = torch.from_numpy(np.stack([SketchCnn().local_features(draw(s)) for s in SHAPES]).astype(np.float32) / 255)
+    x = torch.from_numpy(np.stack([SketchCnn().local_features(draw(s))[0] for s in SHAPES]).astype(np.float32) / 255)
     x = x.view(-1, 1, 64, 64)
     a = augment(x, torch.Generator().manual_seed(1))
     assert a.shape == x.shape and float(a.min()) >= 0 and float(a.max()) <= 1
