@@ -30,6 +30,9 @@ class RetrievalConfig(ServiceConfig):
     # gain nothing from OpenMP while oversubscribed cores lose a lot.
     search_threads: int = 1
 
+    def __post_init__(self):
+        self.pooling  # noqa: B018 - ClassPooling refuses a bad class_pooling setting at load time
+
     @property
     def pooling(self) -> ClassPooling:
         return ClassPooling(self.class_pooling, self.class_pooling_top)

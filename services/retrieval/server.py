@@ -33,7 +33,7 @@ def hit_to_proto(hit, index: SketchIndex) -> retrieval_pb2.Hit:
 class RetrievalServicer(retrieval_pb2_grpc.RetrievalServicer):
     def __init__(self, config: RetrievalConfig, index: SketchIndex, store: ModelStore | None):
         self.config, self.index, self.store = config, index, store
-        self.pooling = config.pooling  # raises on a bad class_pooling setting, before serving
+        self.pooling = config.pooling
         self._channel = make_channel(config.render_address, config.limits.max_message_bytes)
         self._render = render_pb2_grpc.RenderStub(self._channel)
 

@@ -94,6 +94,34 @@ def test_category_filter_and_hit_fields(stub, models_dir):
     assert abs(np.linalg.norm(d) - 1) < 1e-5 and h.view_camera.width == 256
 
 
+def test_search_ranks_with_the_configured_class_pooling(stub, index_dir, models_dir, channel_to, monkeypatch):
+    """The service's hits are the index's pooled ranking; class_pooling = 0 gives the models' own
+    scores; a bad setting is refused when the config loads."""
+    from services.retrieval.class_pooling import ClassPooling
+    from services.retrieval.index import SketchIndex
+
+    renderer = PyrenderRenderer()
+    mesh, _ = normalize_mesh(formats.load_mesh(sorted(models_dir.glob("Chair/*.off"))[1]))
+    sketch = draw(renderer, mesh, Camera.from_direction([0.6, 0.3, 0.7]))
+    renderer.close()
+    index = SketchIndex.load(index_dir)
+    pooled = index.search(sketch, k=10, pooling=RetrievalConfig().pooling)
+    resp = stub.Search(retrieval_pb2.SearchRequest(sketch=_png(sketch), k=10), timeout=30)
+    assert [h.model_id for h in resp.hits] == [h.model_id for h in pooled]
+    np.testing.assert_allclose([h.score for h in resp.hits], [h.score for h in pooled], atol=1e-5)
+    raw = index.search(sketch, k=10)
+    assert [h.model_id for h in raw] == [h.model_id for h in index.search(sketch, k=10, pooling=ClassPooling(0.0))]
+    with running(RetrievalService(load_config(port=0, index_dir=index_dir, class_pooling=0.0))) as address:
+        plain = retrieval_pb2_grpc.RetrievalStub(channel_to(address)).Search(
+            retrieval_pb2.SearchRequest(sketch=_png(sketch), k=10), timeout=30)
+    assert [(h.model_id, round(h.score, 5)) for h in plain.hits] == [(h.model_id, round(h.score, 5)) for h in raw]
+    with pytest.raises(ValueError, match="class pooling weight must be in"):
+        load_config(port=0, index_dir=index_dir, class_pooling=1.5)
+    monkeypatch.setenv("CLOUDSKETCH_RETRIEVAL_CLASS_POOLING_TOP", "0")
+    with pytest.raises(ValueError, match="class pooling top must be"):
+        load_config()
+
+
 def test_status_codes(stub):
     ok = np.full((64, 64), 255, np.uint8)
     ok[10:50, 30:33] = 0
