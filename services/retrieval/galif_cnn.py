@@ -4,8 +4,9 @@ Each part's vector is unit length; the index vector is [sqrt(w) * galif, sqrt(1 
 inner product is w * cos(galif-bof) + (1 - w) * cos(sketch-cnn). The two err differently: galif-bof
 matches the exact drawing (the right model and its view: instance top-1), the network what a
 category looks like across views (class-level ranking). On the 300 PSB meshes' synthetic sketches,
-w = 0.5 raised mAP from 0.56 to 0.69 and kept top-1 (0.83); on Quick, Draw! doodles it gained little
-(mAP 0.34 -> 0.35). BENCHMARKS.md has the figures.
+w = 0.5 raised mAP from 0.56 to 0.69 and kept top-1 (0.83); with the network trained on doodle
+abstractions too, Quick, Draw! doodles went from NN 0.43 / mAP 0.33 (galif-bof alone) to 0.47 / 0.41
+(before class pooling). BENCHMARKS.md has the figures.
 """
 from __future__ import annotations
 

@@ -8,8 +8,8 @@ affine jitter, a smooth random warp (the wobble of a hand), broken strokes, thic
 pens. The embedding (L2-normalised) is the index vector, so search is a cosine similarity as for
 every descriptor. The category head
 makes views of one class close whatever the view, the instance head keeps models of a class apart.
-Measured: strong on class-level ranking of drawings like the database's, weak on the exact model
-and on Quick, Draw! doodles; galif-cnn pairs it with galif-bof (BENCHMARKS.md).
+Measured: strong on class-level ranking, weak on the exact model; the doodles in training took it
+from NN 0.37 to 0.41 on Quick, Draw! doodles; galif-cnn pairs it with galif-bof (BENCHMARKS.md).
 
 Input: the shared sketch normalisation (services.retrieval.sketch_norm) at norm_size, then an
 area resize to input_size, strokes bright on black. PyTorch is needed to build and to search.
