@@ -71,7 +71,7 @@ class GalifCnn(Descriptor):
         return np.hstack([np.sqrt(w) * g, np.sqrt(1 - w) * c]).astype(np.float32)
 
     def compute(self, image: np.ndarray) -> np.ndarray:
-        return self.encode_many([self.local_features(image)])[0]
+        return self.encode_many([(self.galif.local_features(image), self.cnn.query_features(image))])[0]
 
     # --- persistence: each part writes its own files into the index directory --------------------
     def save(self, directory: Path) -> list[str]:

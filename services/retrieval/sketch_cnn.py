@@ -6,8 +6,8 @@ one embedding), under sketch-like augmentation applied on the fly: a share of th
 as doodles (services.retrieval.doodle_abstraction: the outline, thin parts as single strokes),
 affine jitter, a smooth random warp (the wobble of a hand), broken strokes, thicker and fainter
 pens. The embedding (L2-normalised) is the index vector, so search is a cosine similarity as for
-every descriptor. The category head
-makes views of one class close whatever the view, the instance head keeps models of a class apart.
+every descriptor. The category head makes views of one class close whatever the view, the instance
+head keeps models of a class apart.
 Measured: strong on class-level ranking, weak on the exact model; the doodles in training took it
 from NN 0.37 to 0.41 on Quick, Draw! doodles; galif-cnn pairs it with galif-bof (BENCHMARKS.md).
 
@@ -144,8 +144,12 @@ class SketchCnn(Descriptor):
                 out.append(torch.nn.functional.normalize(self._net(x[start:start + 512]), dim=1).numpy())
         return np.concatenate(out).astype(np.float32) if out else np.zeros((0, self.dim), np.float32)
 
+    def query_features(self, image: np.ndarray) -> np.ndarray:
+        """What encoding reads of a drawing (the first row of local_features, without the doodle)."""
+        return self._input(image)[None]
+
     def compute(self, image: np.ndarray) -> np.ndarray:
-        return self.encode_many([self.local_features(image)])[0]
+        return self.encode_many([self.query_features(image)])[0]
 
     # --- persistence ----------------------------------------------------------------------------
     def save(self, directory: Path) -> list[str]:

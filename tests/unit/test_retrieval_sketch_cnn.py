@@ -44,6 +44,7 @@ def test_input_is_the_normalised_sketch_small_with_bright_strokes_and_its_doodle
     assert img[0, 0] == 0 and img.max() > 128  # black page, bright strokes
     np.testing.assert_array_equal(f[1], d.local_features(doodle_abstraction(sketch))[0])
     assert not np.array_equal(f[0], f[1])  # the star's points became single strokes
+    np.testing.assert_array_equal(d.query_features(sketch), f[:1])  # queries skip the doodle
     assert uses_local_features(d) and d.uses_labels
 
 
