@@ -170,3 +170,14 @@ def test_evaluate_on_a_fake_index(tmp_path):
     for p in paths:
         im = cv2.imread(str(p))
         assert im is not None and im.shape[0] > 100 and (im < 200).any()
+
+
+def test_eval_cli_refuses_a_bad_class_pooling(capsys):
+    from bench.eval_retrieval import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["--index", "unused", "--class-pooling", "1.2"])
+    assert e.value.code == 2 and "class pooling weight must be in [0, 1)" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--index", "unused", "--class-pooling-top", "0"])
+    assert "class pooling top must be a positive integer" in capsys.readouterr().err
