@@ -267,7 +267,6 @@ class SketchIndex:
         present, first = np.unique(models, return_index=True)  # rows are best first
         blended = pooled_scores(scores[first], self._model_category[present], pooling)
         class_part = blended - (1.0 - pooling.weight) * scores[first]  # weight * the category's score
-        shift = dict(zip(present.tolist(), class_part.tolist(), strict=True))
         by_model = np.argsort(models, kind="stable")  # each model's rows, still best first
         starts = np.searchsorted(models[by_model], present)
         hits = []
@@ -276,7 +275,7 @@ class SketchIndex:
             for i in by_model[starts[pos]:starts[pos] + per_model]:
                 if models[i] != m:
                     break
-                score = (1.0 - pooling.weight) * float(scores[i]) + shift[m]
+                score = (1.0 - pooling.weight) * float(scores[i]) + float(class_part[pos])
                 hits.append(self._hit(int(rows[i]), score))
         return hits
 
