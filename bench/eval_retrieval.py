@@ -408,7 +408,7 @@ def main(argv=None) -> int:
     p.add_argument("--plots", type=Path, help="directory for PNG plots")
     p.add_argument("--compare", type=Path, nargs="+", help="plot these results JSON files together")
     p.add_argument("--parts", action="store_true", help="galif-cnn index: measure each part alone too")
-    p.add_argument("--class-pooling", type=float, default=None,
+    p.add_argument("--class-pooling", type=float, default=RetrievalConfig.class_pooling,
                    help="weight of the category's score in each model's (default: the retrieval service's, "
                         f"{RetrievalConfig.class_pooling}; 0: models' own scores)")
     p.add_argument("--class-pooling-top", type=int, default=RetrievalConfig.class_pooling_top,
@@ -425,9 +425,8 @@ def main(argv=None) -> int:
         return 0
     if a.index is None:
         p.error("--index is required (or --compare)")
-    weight = RetrievalConfig.class_pooling if a.class_pooling is None else a.class_pooling
     try:
-        pooling = ClassPooling(weight, a.class_pooling_top)
+        pooling = ClassPooling(a.class_pooling, a.class_pooling_top)
     except ValueError as exc:
         p.error(str(exc))
     result = run(a.index, a.queries, a.models, a.quickdraw, a.seed, a.per_model, progress=not a.quiet, parts=a.parts,

@@ -264,11 +264,11 @@ class SketchIndex:
         keep = rows[0] >= 0
         scores, rows = scores[0][keep].astype(np.float64), rows[0][keep]
         models = self._views["model"][rows]
-        present, first = np.unique(models, return_index=True)  # rows are best first
-        blended = pooled_scores(scores[first], self._model_category[present], pooling)
-        class_part = blended - (1.0 - pooling.weight) * scores[first]  # weight * the category's score
         by_model = np.argsort(models, kind="stable")  # each model's rows, still best first
-        starts = np.searchsorted(models[by_model], present)
+        present, starts = np.unique(models[by_model], return_index=True)
+        best = scores[by_model[starts]]  # each model's first row is its best view
+        blended = pooled_scores(best, self._model_category[present], pooling)
+        class_part = blended - (1.0 - pooling.weight) * best  # weight * the category's score
         hits = []
         for pos in np.argsort(-blended, kind="stable")[:k]:
             m = int(present[pos])
