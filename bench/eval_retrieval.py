@@ -7,7 +7,11 @@
 
 Each query ranks every model of the index (index.search with k = number of models); a model's
 score is its best view's, blended with its category's as the retrieval service does
-(--class-pooling, services.retrieval.class_pooling; 0 for the models' own scores). Prints a table
+(--class-pooling, services.retrieval.class_pooling; 0 for the models' own scores), the sketch
+searched as drawn and turned by the service's query turns (--turns, services.retrieval.query_turns;
+--turns 0 for the sketch as drawn only), and the top models re-scored at views drawn around the
+sketch's (--refine-top, services.retrieval.view_refinement; 0: off), drawn in-process from the
+meshes the index's catalog names. Prints a table
 (means over queries, per-class NN) and writes JSON with the measures, per-class figures, the
 precision-recall curve, timings, every query's outcome, and the command, data, seed and machine.
 Plots (precision-recall curves, per-class NN bars) are PNGs drawn with OpenCV (matplotlib is not a
@@ -39,6 +43,8 @@ from bench.queries import (
 from bench.report import machine, save_results
 from services.retrieval.class_pooling import ClassPooling
 from services.retrieval.config import RetrievalConfig
+from services.retrieval.query_turns import QueryTurns
+from services.retrieval.view_refinement import ViewRefinement
 
 # OpenSSE (C++ tools, default parameters, 1000 words) on quickdraw_dev, 380 models (issue 4).
 OPENSSE_QUICKDRAW = {"nn": 0.335, "ft": 0.238, "st": 0.368, "e": 0.250, "dcg": 0.564, "map": 0.258}
@@ -52,10 +58,16 @@ def _angle_deg(a, b) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, c))))
 
 
-def evaluate(index, queries: Iterable[Query], progress: bool = False, pooling=None) -> dict:
+def evaluate(index, queries: Iterable[Query], progress: bool = False, pooling=None, turns=None,
+             refinement=None) -> dict:
     """Rank all models of `index` for every query and measure. Queries of a class the index does
     not hold are skipped (counted); a query the descriptor cannot encode (no strokes) gets an
-    empty ranking, so it scores 0. pooling: a ClassPooling the ranking uses (as the service does)."""
+    empty ranking, so it scores 0. pooling, turns, refinement: the ClassPooling, QueryTurns and
+    ViewRefinement the ranking uses (as the service does; refinement draws with a LocalDrawer)."""
+    from services.retrieval import view_refinement
+    from services.retrieval.view_drawers import LocalDrawer
+
+    drawer = LocalDrawer(index) if refinement is not None and refinement.active else None
     models = index.models
     n_models = len(models)
     class_size = Counter(m.category for m in models)
@@ -76,7 +88,7 @@ def evaluate(index, queries: Iterable[Query], progress: bool = False, pooling=No
         t0 = time.perf_counter()
         error = None
         try:
-            hits = index.search(q.image, k=n_models, pooling=pooling)
+            hits = view_refinement.search(index, q.image, n_models, None, pooling, turns, refinement, drawer)
         except ValueError as exc:  # e.g. "sketch has no strokes"
             hits, error = [], str(exc)
             failed += 1
@@ -87,7 +99,8 @@ def evaluate(index, queries: Iterable[Query], progress: bool = False, pooling=No
         measured.append(m)
         rec = {"key": q.key_id, "class": q.psb_class, "word": q.word, "model": q.model_id,
                **{k: v for k, v in m.to_json().items() if k not in ("label", "n_relevant")},
-               "top5": [[h.model_id, round(h.score, 4)] for h in hits[:5]]}
+               "top5": [[h.model_id, round(h.score, 4)] for h in hits[:5]],
+               "roll_deg": hits[0].roll_deg if hits else 0.0}
         if error:
             rec["error"] = error
         if target is not None and hits and hits[0].model_id == target and "direction" in q.meta:
@@ -98,6 +111,8 @@ def evaluate(index, queries: Iterable[Query], progress: bool = False, pooling=No
         records.append(rec)
         if progress and len(measured) % 50 == 0:
             print(f"  {len(measured)} queries, {time.perf_counter() - started:.0f} s", file=sys.stderr)
+    if drawer is not None:
+        drawer.close()
     if not measured:
         raise ValueError("no query of a class the index holds")
     summary = metrics.summarize(measured)
@@ -171,14 +186,18 @@ def part_index(index, part: str):
 
 def run(index_dir: Path | str, query_set: str, models_dir: Path | str = DEFAULT_MODELS,
         quickdraw_dir: Path | str = DEFAULT_QUICKDRAW, seed: int = 0, per_model: int = 2,
-        progress: bool = False, parts: bool = False, pooling=None, **query_kw) -> dict:
+        progress: bool = False, parts: bool = False, pooling=None, turns=None, refinement=None,
+        **query_kw) -> dict:
     """Evaluate the index in index_dir on a query set ('synthetic' or 'human'); returns the results
     (what the CLI writes as JSON). parts: a galif-cnn index's parts answer the same queries too
     (result["parts"]). pooling: the ClassPooling to rank with (default: the retrieval service's
-    configured default). query_kw: see make_queries."""
+    configured default). turns, refinement: the QueryTurns and ViewRefinement (default: the service's).
+    query_kw: see make_queries."""
     from services.retrieval.index import SketchIndex
 
     pooling = RetrievalConfig().pooling if pooling is None else pooling
+    turns = RetrievalConfig().turns if turns is None else turns
+    refinement = RetrievalConfig().refinement if refinement is None else refinement
 
     t0 = time.perf_counter()
     index = SketchIndex.load(index_dir)
@@ -187,17 +206,19 @@ def run(index_dir: Path | str, query_set: str, models_dir: Path | str = DEFAULT_
     if parts:
         queries = list(queries)
     t0 = time.perf_counter()
-    result = evaluate(index, queries, progress=progress, pooling=pooling)
+    result = evaluate(index, queries, progress=progress, pooling=pooling, turns=turns, refinement=refinement)
     if parts:
         result["parts"] = {}
         for part in ("galif", "cnn"):
-            sub = evaluate(part_index(index, part), queries, pooling=pooling)
+            sub = evaluate(part_index(index, part), queries, pooling=pooling, turns=turns, refinement=refinement)
             result["parts"][part] = {k: sub[k] for k in ("mean", "per_class", "class_mean", "pr")}
     result["timing"].update(index_load_s=round(load_s, 2), total_s=round(time.perf_counter() - t0, 2))
     result["queries"] = {**described, "queries": result["mean"]["queries"]}
     result["index"] = {"dir": str(index_dir), **index.info(),
                        "descriptor_params": getattr(index.descriptor, "params", dict)()}
     result["class_pooling"] = {"weight": pooling.weight, "top": pooling.top}
+    result["query_turns"] = {"degrees": list(turns.degrees), "penalty": turns.penalty}
+    result["view_refinement"] = {"top": refinement.top, "ring": refinement.ring, "ring_deg": refinement.ring_deg}
     result["machine"] = machine()
     result["date"] = time.strftime("%Y-%m-%d %H:%M")
     if query_set == "human":
@@ -413,6 +434,16 @@ def main(argv=None) -> int:
                         f"{RetrievalConfig.class_pooling}; 0: models' own scores)")
     p.add_argument("--class-pooling-top", type=int, default=RetrievalConfig.class_pooling_top,
                    help="a category's score is the mean of its this many best models")
+    p.add_argument("--turns", default=",".join(str(d) for d in RetrievalConfig.query_turns),
+                   help="quarter turns (degrees, comma-separated) the sketch is also searched at (default: the "
+                        "retrieval service's; 0: the sketch as drawn only)")
+    p.add_argument("--turn-penalty", type=float, default=RetrievalConfig.query_turn_penalty,
+                   help="what a turned match loses from its cosine")
+    p.add_argument("--refine-top", type=int, default=RetrievalConfig.refine_top,
+                   help="models re-scored at views drawn around the sketch's (default: the retrieval service's; "
+                        "0: off)")
+    p.add_argument("--refine-ring", type=int, default=RetrievalConfig.refine_ring)
+    p.add_argument("--refine-ring-deg", type=float, default=RetrievalConfig.refine_ring_deg)
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
     if a.compare:
@@ -427,10 +458,12 @@ def main(argv=None) -> int:
         p.error("--index is required (or --compare)")
     try:
         pooling = ClassPooling(a.class_pooling, a.class_pooling_top)
+        turns = QueryTurns(tuple(float(d) for d in a.turns.split(",") if d.strip()), a.turn_penalty)
+        refinement = ViewRefinement(a.refine_top, a.refine_ring, a.refine_ring_deg)
     except ValueError as exc:
         p.error(str(exc))
     result = run(a.index, a.queries, a.models, a.quickdraw, a.seed, a.per_model, progress=not a.quiet, parts=a.parts,
-                 pooling=pooling,
+                 pooling=pooling, turns=turns, refinement=refinement,
                  min_offset_deg=a.min_offset, max_offset_deg=a.max_offset or None, perturb=not a.clean,
                  line_widths=tuple(int(w) for w in a.line_widths.split(",")),
                  human_width=a.human_width, human_scale_to=a.human_scale,

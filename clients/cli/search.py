@@ -1,7 +1,8 @@
 """`cloudsketch search`: one JSON line per sketch, in order (a stable format for programs).
 
 {"sketch": PATH, "hits": [{"model_id": "Chair/104", "category": "Chair", "score": 0.41,
-  "view": {"index": 17, "direction": [x, y, z]}}, ...]}
+  "view": {"index": 17, "direction": [x, y, z], "roll_deg": 0.0}}, ...]}
+roll_deg: the sketch matched the view turned counter-clockwise by this (query turns; usually 0).
 A sketch that fails gives {"sketch": PATH, "error": MESSAGE} and the command exits with 1.
 """
 from __future__ import annotations
@@ -12,25 +13,29 @@ import sys
 import grpc
 
 
-def _hit_json(model_id, category, score, view_index, direction) -> dict:
+def _hit_json(model_id, category, score, view_index, direction, roll_deg) -> dict:
     return {"model_id": model_id, "category": category, "score": round(float(score), 6),
-            "view": {"index": int(view_index), "direction": [round(float(x), 6) for x in direction]}}
+            "view": {"index": int(view_index), "direction": [round(float(x), 6) for x in direction],
+                     "roll_deg": float(roll_deg)}}
 
 
 def _in_process(args):
     from services.core import formats
+    from services.retrieval import view_refinement
     from services.retrieval.index import SketchIndex
     from services.retrieval.server import load_config
+    from services.retrieval.view_drawers import LocalDrawer
 
     index = SketchIndex.load(args.index)
-    pooling = load_config(args.config).pooling  # rank as the retrieval service does
+    config = load_config(args.config)  # rank as the retrieval service does, drawing refined views here
+    drawer = LocalDrawer(index)
 
     def search(path):
-        hits = index.search(formats.load_image(path, name=str(path)), k=args.top, category=args.category or None,
-                            pooling=pooling)
-        return [_hit_json(h.model_id, h.category, h.score, h.view_index, h.direction) for h in hits]
+        hits = view_refinement.search(index, formats.load_image(path, name=str(path)), args.top,
+                                      args.category or None, config.pooling, config.turns, config.refinement, drawer)
+        return [_hit_json(h.model_id, h.category, h.score, h.view_index, h.direction, h.roll_deg) for h in hits]
 
-    return search, lambda: None
+    return search, drawer.close
 
 
 def _remote(args):
@@ -53,7 +58,8 @@ def _remote(args):
         except grpc.RpcError as exc:
             raise RuntimeError(f"{exc.code().name}: {exc.details()}") from None
         return [_hit_json(h.model_id, h.category, h.score, h.view_index,
-                          (h.view_direction.x, h.view_direction.y, h.view_direction.z)) for h in resp.hits]
+                          (h.view_direction.x, h.view_direction.y, h.view_direction.z), h.roll_deg)
+                for h in resp.hits]
 
     return search, channel.close
 

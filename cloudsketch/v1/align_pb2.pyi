@@ -23,12 +23,14 @@ class AlignParameters(_message.Message):
     def __init__(self, control_points: _Optional[int] = ..., max_iterations: _Optional[int] = ..., max_correspondence_distance: _Optional[float] = ..., method: _Optional[str] = ..., estimate_scale: _Optional[bool] = ..., seed: _Optional[int] = ...) -> None: ...
 
 class ViewCorrespondence(_message.Message):
-    __slots__ = ("matched_view_direction", "sketch_camera")
+    __slots__ = ("matched_view_direction", "sketch_camera", "matched_view_up")
     MATCHED_VIEW_DIRECTION_FIELD_NUMBER: _ClassVar[int]
     SKETCH_CAMERA_FIELD_NUMBER: _ClassVar[int]
+    MATCHED_VIEW_UP_FIELD_NUMBER: _ClassVar[int]
     matched_view_direction: _common_pb2.Vec3
     sketch_camera: _common_pb2.Camera
-    def __init__(self, matched_view_direction: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., sketch_camera: _Optional[_Union[_common_pb2.Camera, _Mapping]] = ...) -> None: ...
+    matched_view_up: _common_pb2.Vec3
+    def __init__(self, matched_view_direction: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., sketch_camera: _Optional[_Union[_common_pb2.Camera, _Mapping]] = ..., matched_view_up: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ...) -> None: ...
 
 class AlignRequest(_message.Message):
     __slots__ = ("cloud", "normalize_cloud", "model", "initial_pose", "from_view", "params")

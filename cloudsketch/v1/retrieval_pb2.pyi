@@ -18,20 +18,22 @@ class SearchRequest(_message.Message):
     def __init__(self, sketch: _Optional[_Union[_common_pb2.Image, _Mapping]] = ..., k: _Optional[int] = ..., category: _Optional[str] = ...) -> None: ...
 
 class Hit(_message.Message):
-    __slots__ = ("model_id", "category", "score", "view_index", "view_direction", "view_camera")
+    __slots__ = ("model_id", "category", "score", "view_index", "view_direction", "view_camera", "roll_deg")
     MODEL_ID_FIELD_NUMBER: _ClassVar[int]
     CATEGORY_FIELD_NUMBER: _ClassVar[int]
     SCORE_FIELD_NUMBER: _ClassVar[int]
     VIEW_INDEX_FIELD_NUMBER: _ClassVar[int]
     VIEW_DIRECTION_FIELD_NUMBER: _ClassVar[int]
     VIEW_CAMERA_FIELD_NUMBER: _ClassVar[int]
+    ROLL_DEG_FIELD_NUMBER: _ClassVar[int]
     model_id: str
     category: str
     score: float
     view_index: int
     view_direction: _common_pb2.Vec3
     view_camera: _common_pb2.Camera
-    def __init__(self, model_id: _Optional[str] = ..., category: _Optional[str] = ..., score: _Optional[float] = ..., view_index: _Optional[int] = ..., view_direction: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., view_camera: _Optional[_Union[_common_pb2.Camera, _Mapping]] = ...) -> None: ...
+    roll_deg: float
+    def __init__(self, model_id: _Optional[str] = ..., category: _Optional[str] = ..., score: _Optional[float] = ..., view_index: _Optional[int] = ..., view_direction: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., view_camera: _Optional[_Union[_common_pb2.Camera, _Mapping]] = ..., roll_deg: _Optional[float] = ...) -> None: ...
 
 class SearchResponse(_message.Message):
     __slots__ = ("hits",)

@@ -52,8 +52,11 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
                 raise InvalidArgument("from_view.matched_view_direction is a zero vector")
             camera = convert.camera_from_proto(fv.sketch_camera, self.config.limits,
                                                "from_view.sketch_camera")
+            up = convert.vec3_from_proto(fv.matched_view_up) if fv.HasField("matched_view_up") else None
+            if up is not None and (not np.all(np.isfinite(up)) or np.linalg.norm(up) < 1e-9):
+                raise InvalidArgument("from_view.matched_view_up must be a finite non-zero vector when set")
             rolls, flip = VIEW_CANDIDATES[self.config.view_candidates]
-            return initial_pose_candidates([direction], camera, roll_deg=rolls, flip=flip)
+            return initial_pose_candidates([direction], camera, roll_deg=rolls, flip=flip, model_up=up)
         return [convert.matrix_from_proto(request.initial_pose if request.HasField("initial_pose") else None,
                                           "initial_pose")]
 

@@ -81,6 +81,19 @@ class Camera:
     def with_size(self, width: int, height: int) -> Camera:
         return replace(self, width=int(width), height=int(height))
 
+    def rolled(self, degrees: float) -> Camera:
+        """The same camera turned about its view axis so that its image is this one's turned
+        counter-clockwise on screen by `degrees` (a query turn's match, services.retrieval.query_turns)."""
+        rot = self.view_matrix()[:3, :3]  # rows: right, up, back in world coordinates
+        a = np.radians(float(degrees))
+        up = np.cos(a) * rot[1] + np.sin(a) * rot[0]  # the camera's up tilts right: the image turns left
+        if self.matrix is not None:
+            m = self.view_matrix().copy()
+            m[:3, :3] = np.stack([np.cross(up, rot[2]), up, rot[2]])
+            m[:3, 3] = -m[:3, :3] @ self.pose()[:3, 3]
+            return replace(self, matrix=tuple(m.ravel().tolist()))
+        return replace(self, up=tuple(float(x) for x in up))
+
     # --- matrices -----------------------------------------------------------------------
     def view_matrix(self) -> np.ndarray:
         """World-to-camera 4x4."""

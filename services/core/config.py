@@ -37,9 +37,23 @@ def _convert(raw, typ, where: str):
             return Path(raw).expanduser()
         if typ in (int, float, str):
             return typ(raw)
+        if typ is tuple:  # a TOML array, or "a,b,c" from the environment
+            items = raw.split(",") if isinstance(raw, str) else list(raw)
+            return tuple(_number(x) for x in items if str(x).strip())
     except (TypeError, ValueError) as exc:
         raise ValueError(f"config {where}: cannot read {raw!r} as {typ.__name__}: {exc}") from None
     return raw
+
+
+def _number(x):
+    """An int or float from a TOML value or a string (a tuple field's items are numbers)."""
+    if isinstance(x, (int, float)) and not isinstance(x, bool):
+        return x
+    text = str(x).strip()
+    try:
+        return int(text)
+    except ValueError:
+        return float(text)
 
 
 def _read_toml(path: Path | None) -> dict:

@@ -6,6 +6,8 @@ from pathlib import Path
 from services.core.config import ServiceConfig
 
 from .class_pooling import ClassPooling
+from .query_turns import QueryTurns
+from .view_refinement import ViewRefinement
 
 
 @dataclass(frozen=True)
@@ -25,6 +27,16 @@ class RetrievalConfig(ServiceConfig):
     # category's `class_pooling_top` best; 0 ranks models by their own scores alone.
     class_pooling: float = 0.7
     class_pooling_top: int = 4
+    # Query turns (services.retrieval.query_turns): the sketch is also searched turned by these
+    # quarter turns (degrees, counter-clockwise), a turned match losing query_turn_penalty; (0,): off.
+    query_turns: tuple = (0,)
+    query_turn_penalty: float = 0.03
+    # View refinement (services.retrieval.view_refinement): the refine_top best models re-scored at
+    # refine_ring views refine_ring_deg around their best view, drawn by the render service at
+    # render_address (search goes on unrefined, logged, when it cannot draw); refine_top = 0: off.
+    refine_top: int = 4
+    refine_ring: int = 6
+    refine_ring_deg: float = 6.0
     render_address: str = "127.0.0.1:50051"  # AddModels renders new models there
     # FAISS threads per search: gRPC already serves queries in parallel, and small searches
     # gain nothing from OpenMP while oversubscribed cores lose a lot.
@@ -32,7 +44,17 @@ class RetrievalConfig(ServiceConfig):
 
     def __post_init__(self):
         self.pooling  # noqa: B018 - ClassPooling refuses a bad class_pooling setting at load time
+        self.turns  # noqa: B018 - and QueryTurns bad query turns
+        self.refinement  # noqa: B018 - and ViewRefinement bad refine_* settings
 
     @property
     def pooling(self) -> ClassPooling:
         return ClassPooling(self.class_pooling, self.class_pooling_top)
+
+    @property
+    def turns(self) -> QueryTurns:
+        return QueryTurns(tuple(self.query_turns), self.query_turn_penalty)
+
+    @property
+    def refinement(self) -> ViewRefinement:
+        return ViewRefinement(self.refine_top, self.refine_ring, self.refine_ring_deg)

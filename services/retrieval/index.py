@@ -34,6 +34,7 @@ from services.core.camera import DEFAULT_DISTANCE, Camera
 from .backend import IndexBackend
 from .class_pooling import ClassPooling, pooled_scores
 from .descriptor import Descriptor
+from .query_turns import QueryTurns
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
@@ -89,6 +90,8 @@ class Hit:
     score: float
     view_index: int
     direction: tuple  # unit vector from the model towards the camera of the matched view
+    roll_deg: float = 0.0  # the sketch is the matched view turned counter-clockwise by this (query turns)
+    view_score: float | None = None  # the view's own cosine (less a turn's penalty), before class pooling
 
 
 @dataclass
@@ -174,12 +177,14 @@ class SketchIndex:
                     "view_set": self.view_set, "models": self.model_count, "views": self.view_count,
                     "categories": self.categories, "created": self.created}
 
-    def view_camera(self, direction) -> Camera:
-        """The camera a view direction was rendered with (the index's camera params)."""
+    def view_camera(self, direction, roll_deg: float = 0.0) -> Camera:
+        """The camera a view direction was rendered with (the index's camera params), turned by a
+        hit's roll: the camera that sees the model as the sketch shows it."""
         known = {f.name for f in fields(Camera)} - {"eye", "target", "up", "matrix"}
         kw = {k: v for k, v in self.camera_params.items() if k in known}
         distance = self.camera_params.get("distance", DEFAULT_DISTANCE)
-        return Camera.from_direction(direction, distance=distance, **kw)
+        camera = Camera.from_direction(direction, distance=distance, **kw)
+        return camera.rolled(roll_deg) if roll_deg else camera
 
     # --- adding -------------------------------------------------------------------------------
     def add_model(self, model_id: str, category: str, source: str, drawings: Sequence[np.ndarray],
@@ -227,16 +232,29 @@ class SketchIndex:
 
     # --- search -------------------------------------------------------------------------------
     def search(self, sketch: np.ndarray, k: int = 10, category: str | None = None,
-               views_per_model: int = 1, pooling: ClassPooling | None = None) -> list[Hit]:
+               views_per_model: int = 1, pooling: ClassPooling | None = None,
+               turns: QueryTurns | None = None) -> list[Hit]:
         """The k best models for a sketch, best first (a model scores its best view's cosine).
 
         views_per_model > 1 returns up to that many hits (distinct views, best first) per model,
         grouped by model. category restricts to one category (exact, case-sensitive). pooling
         blends each model's score with its category's (services.retrieval.class_pooling); hits
-        then carry the blended scores. It has no effect within one category.
+        then carry the blended scores. It has no effect within one category. turns: also search
+        the sketch turned (services.retrieval.query_turns); a view's score is its best turn's.
         """
         self._check_query(k, category, views_per_model)
-        return self.search_vector(self.descriptor.compute(sketch), k, category, views_per_model, pooling)
+        if turns is None or not turns.active:
+            return self.search_vector(self.descriptor.compute(sketch), k, category, views_per_model, pooling)
+        vectors = np.stack([self.descriptor.compute(t) for t in turns.turned(sketch)]).astype(np.float32)
+        with self._lock:
+            if self.backend.ntotal == 0:
+                return []
+            allowed = self._category_filter(category)
+            scores, rows, turn = self._rank_turned(vectors, turns.penalties())
+            rolls = np.array([turns.roll_deg(t) for t in range(len(turns.degrees))])[turn]
+            if pooling is not None and pooling.active and allowed is None:
+                return self._pooled_hits(scores, rows, k, views_per_model, pooling, rolls)
+            return self._group(scores, rows, allowed, k, views_per_model, rolls)[0]
 
     def search_vector(self, vector: np.ndarray, k: int = 10, category: str | None = None,
                       views_per_model: int = 1, pooling: ClassPooling | None = None) -> list[Hit]:
@@ -248,7 +266,9 @@ class SketchIndex:
             if total == 0:
                 return []
             if pooling is not None and pooling.active and allowed is None:
-                return self._search_pooled(q, k, views_per_model, pooling)
+                # Every row is scored: a category's score needs its best models wherever they rank.
+                scores, rows = self.backend.search(q, total)
+                return self._pooled_hits(scores[0], rows[0], k, views_per_model, pooling)
             # Rows are views, so the top rows may hold few models: widen until k models are whole.
             rows_wanted = min(total, max(256, 8 * k * views_per_model))
             while True:
@@ -258,11 +278,26 @@ class SketchIndex:
                     return hits
                 rows_wanted = min(total, rows_wanted * 4)
 
-    def _search_pooled(self, q: np.ndarray, k: int, per_model: int, pooling: ClassPooling) -> list[Hit]:
-        # Every row is scored: a category's score needs its best models wherever they rank.
-        scores, rows = self.backend.search(q, self.backend.ntotal)
-        keep = rows[0] >= 0
-        scores, rows = scores[0][keep].astype(np.float64), rows[0][keep]
+    def _rank_turned(self, vectors: np.ndarray, penalties: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every row scored by its best turn (cosine - penalty), best first: scores, rows, turns."""
+        total = self.backend.ntotal
+        scores, rows = self.backend.search(vectors, total)
+        dense = np.full((len(vectors), total), -np.inf)
+        for t in range(len(vectors)):
+            keep = rows[t] >= 0
+            dense[t, rows[t][keep]] = scores[t][keep] - penalties[t]
+        turn = dense.argmax(axis=0)
+        best = dense[turn, np.arange(total)]
+        order = np.argsort(-best, kind="stable")
+        order = order[np.isfinite(best[order])]
+        return best[order], order, turn[order]
+
+    def _pooled_hits(self, scores: np.ndarray, rows: np.ndarray, k: int, per_model: int, pooling: ClassPooling,
+                     rolls: np.ndarray | None = None) -> list[Hit]:
+        """Hits of the k best models by pooled score, from every row ranked best first."""
+        keep = rows >= 0
+        scores, rows = scores[keep].astype(np.float64), rows[keep]
+        rolls = np.zeros(len(rows)) if rolls is None else rolls[keep]
         models = self._views["model"][rows]
         by_model = np.argsort(models, kind="stable")  # each model's rows, still best first
         present, starts = np.unique(models[by_model], return_index=True)
@@ -276,7 +311,7 @@ class SketchIndex:
                 if models[i] != m:
                     break
                 score = (1.0 - pooling.weight) * float(scores[i]) + float(class_part[pos])
-                hits.append(self._hit(int(rows[i]), score))
+                hits.append(self._hit(int(rows[i]), score, float(rolls[i]), float(scores[i])))
         return hits
 
     def _check_query(self, k: int, category: str | None, views_per_model: int) -> None:
@@ -297,29 +332,30 @@ class SketchIndex:
         return self._model_category == self._categories[category]
 
     def _group(self, scores: np.ndarray, rows: np.ndarray, allowed: np.ndarray | None, k: int,
-               per_model: int) -> tuple[list[Hit], int, bool]:
+               per_model: int, rolls: np.ndarray | None = None) -> tuple[list[Hit], int, bool]:
         """Hits of the k best models among ranked rows; also how many models, and whether every
-        one of them has all the views asked for."""
+        one of them has all the views asked for. rolls: each row's roll (query turns)."""
         keep = rows >= 0
-        scores, rows = scores[keep], rows[keep]
+        rolls = np.zeros(len(rows)) if rolls is None else rolls
+        scores, rows, rolls = scores[keep], rows[keep], rolls[keep]
         models = self._views["model"][rows]
         if allowed is not None:
             keep = allowed[models]
-            scores, rows, models = scores[keep], rows[keep], models[keep]
+            scores, rows, models, rolls = scores[keep], rows[keep], models[keep], rolls[keep]
         uniq, first = np.unique(models, return_index=True)
         ranked = uniq[np.argsort(first, kind="stable")][:k]
         hits, complete = [], True
         for m in ranked:
             at = np.flatnonzero(models == m)[:per_model]
             complete &= len(at) >= min(per_model, self._models[m].views)
-            hits.extend(self._hit(int(rows[i]), float(scores[i])) for i in at)
+            hits.extend(self._hit(int(rows[i]), float(scores[i]), float(rolls[i])) for i in at)
         return hits, len(ranked), complete
 
-    def _hit(self, row: int, score: float) -> Hit:
+    def _hit(self, row: int, score: float, roll_deg: float = 0.0, view_score: float | None = None) -> Hit:
         view = self._views[row]
         entry = self._models[int(view["model"])]
         return Hit(entry.model_id, entry.category, score, int(view["view"]),
-                   tuple(float(x) for x in view["direction"]))
+                   tuple(float(x) for x in view["direction"]), roll_deg, score if view_score is None else view_score)
 
     # --- persistence ------------------------------------------------------------------------
     @property

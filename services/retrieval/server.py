@@ -4,6 +4,7 @@ from __future__ import annotations
 import logging
 
 import faiss
+import grpc
 import numpy as np
 
 from cloudsketch.v1 import common_pb2, render_pb2, render_pb2_grpc, retrieval_pb2, retrieval_pb2_grpc
@@ -15,6 +16,7 @@ from services.core.limits import check
 from services.core.model_store import ModelStore, parse_model_id
 from services.core.server import ServiceBinding
 
+from . import view_refinement
 from .config import RetrievalConfig
 from .index import SketchIndex
 
@@ -27,13 +29,14 @@ LINE_MODES = {"contours+creases": render_pb2.LINE_MODE_CONTOURS_CREASES,
 def hit_to_proto(hit, index: SketchIndex) -> retrieval_pb2.Hit:
     return retrieval_pb2.Hit(model_id=hit.model_id, category=hit.category, score=float(hit.score),
                              view_index=int(hit.view_index), view_direction=convert.vec3_to_proto(hit.direction),
-                             view_camera=convert.camera_to_proto(index.view_camera(hit.direction)))
+                             view_camera=convert.camera_to_proto(index.view_camera(hit.direction, hit.roll_deg)),
+                             roll_deg=float(hit.roll_deg))
 
 
 class RetrievalServicer(retrieval_pb2_grpc.RetrievalServicer):
     def __init__(self, config: RetrievalConfig, index: SketchIndex, store: ModelStore | None):
         self.config, self.index, self.store = config, index, store
-        self.pooling = config.pooling
+        self.pooling, self.turns, self.refinement = config.pooling, config.turns, config.refinement
         self._channel = make_channel(config.render_address, config.limits.max_message_bytes)
         self._render = render_pb2_grpc.RenderStub(self._channel)
 
@@ -44,8 +47,23 @@ class RetrievalServicer(retrieval_pb2_grpc.RetrievalServicer):
         if not request.sketch.data:
             raise InvalidArgument("sketch.data is empty")
         sketch = formats.load_image(request.sketch.data, name="sketch", limits=limits)
-        hits = self.index.search(sketch, k=k, category=request.category or None, pooling=self.pooling)
+        hits = view_refinement.search(self.index, sketch, k, request.category or None, self.pooling, self.turns,
+                                      self.refinement, lambda requests: self._draw(requests, context))
         return retrieval_pb2.SearchResponse(hits=[hit_to_proto(h, self.index) for h in hits])
+
+    def _draw(self, requests, context) -> list[list[np.ndarray]]:
+        """View refinement's drawings, by the render service: one RenderViews per model, concurrently."""
+        mode = LINE_MODES.get(self.index.camera_params.get("line_mode", self.config.line_mode), 0)
+        timeout = downstream_timeout(context, self.config.downstream_timeout_s)
+        futures = [self._render.RenderViews.future(render_pb2.RenderViewsRequest(
+            model=common_pb2.ModelRef(model_id=model_id), cameras=[convert.camera_to_proto(c) for c in cameras],
+            line_mode=mode, skip_shaded=True), timeout=timeout) for model_id, cameras in requests]
+        try:
+            return [[formats.load_image(v.line_drawing.data, name="line drawing") for v in f.result().views]
+                    for f in futures]
+        except grpc.RpcError as exc:
+            raise view_refinement.DrawingUnavailable(
+                f"render service at {self.config.render_address}: {exc.code().name}: {exc.details()}") from exc
 
     def AddModels(self, request, context):
         if not request.models:

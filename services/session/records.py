@@ -22,7 +22,8 @@ def hit_to_dict(hit: retrieval_pb2.Hit) -> dict:
     return {"model_id": hit.model_id, "category": hit.category, "score": float(hit.score),
             "view_index": int(hit.view_index),
             "direction": convert.vec3_from_proto(hit.view_direction).tolist(),
-            "view_camera": camera_to_dict(convert.camera_from_proto(hit.view_camera))}
+            "view_camera": camera_to_dict(convert.camera_from_proto(hit.view_camera)),
+            "roll_deg": float(hit.roll_deg)}
 
 
 def alignment_to_dict(resp) -> dict:
@@ -36,7 +37,8 @@ def alignment_to_dict(resp) -> dict:
 def hit_to_proto(d: dict) -> retrieval_pb2.Hit:
     return retrieval_pb2.Hit(model_id=d["model_id"], category=d["category"], score=d["score"],
                              view_index=d["view_index"], view_direction=convert.vec3_to_proto(d["direction"]),
-                             view_camera=convert.camera_to_proto(camera_from_dict(d["view_camera"])))
+                             view_camera=convert.camera_to_proto(camera_from_dict(d["view_camera"])),
+                             roll_deg=d.get("roll_deg", 0.0))  # sessions stored before query turns lack it
 
 
 def new_iteration(index: int, camera: Camera, hits: list[dict], sketch_blob: str, sketch_seconds: float,

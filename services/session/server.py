@@ -172,7 +172,8 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
             cloud=common_pb2.PointCloud(data=cloud, format="f32"),
             model=common_pb2.ModelRef(model_id=hit["model_id"]),
             from_view=align_pb2.ViewCorrespondence(matched_view_direction=convert.vec3_to_proto(hit["direction"]),
-                                                   sketch_camera=convert.camera_to_proto(camera)),
+                                                   sketch_camera=convert.camera_to_proto(camera),
+                                                   matched_view_up=convert.vec3_to_proto(hit["view_camera"]["up"])),
             params=align_pb2.AlignParameters(estimate_scale=self.config.estimate_scale))
 
     def _rerank(self, cloud: bytes, camera: Camera, hits: list[dict], context) -> list[dict]:

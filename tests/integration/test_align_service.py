@@ -103,6 +103,32 @@ def test_from_view_can_try_the_front_back_flip(candidates, channel_to, psb_dir):
     assert np.degrees(Rotation.from_matrix(used[:3, :3] @ truth[:3, :3].T).magnitude()) < 1.0  # the flipped start
 
 
+def test_from_view_starts_from_the_rolled_view_camera(align_address, channel_to, psb_dir):
+    """A hit found with the sketch turned (query turns) carries its view camera's turned up; ICP
+    starts there: the sketch camera then sees the model as the turned view does."""
+    from services.core.camera import Camera
+
+    mesh, _ = ModelStore(psb_dir).load("Chair/101")
+    camera = Camera.from_direction([0.3, 0.4, 1.0])
+    matched = np.array([0.2, 0.3, 0.93])
+    rolled = Camera.from_direction(matched).rolled(90)
+    truth = np.eye(4)
+    truth[:3, :3] = camera.view_matrix()[:3, :3].T @ rolled.view_matrix()[:3, :3]
+    pts, _ = sample_surface(mesh, 3000, seed=5)
+    cloud = pts @ truth[:3, :3].T
+    req = _cloud_request(cloud, from_view=align_pb2.ViewCorrespondence(
+        matched_view_direction=convert.vec3_to_proto(matched), sketch_camera=convert.camera_to_proto(camera),
+        matched_view_up=convert.vec3_to_proto(rolled.up)))
+    resp = _stub(channel_to, align_address).Align(req, timeout=60)
+    used = convert.matrix_from_proto(resp.initial_pose)
+    assert np.degrees(Rotation.from_matrix(used[:3, :3] @ truth[:3, :3].T).magnitude()) < 1e-3
+    assert resp.fitness > 0.95
+    req.from_view.matched_view_up.CopyFrom(common_pb2.Vec3())
+    with pytest.raises(Exception) as e:
+        _stub(channel_to, align_address).Align(req, timeout=60)
+    assert_status(e, StatusCode.INVALID_ARGUMENT, "matched_view_up")
+
+
 def test_unknown_view_candidates_stop_start_up():
     with pytest.raises(ValueError, match="view_candidates"):
         AlignService(load_config(port=0, view_candidates="everything"))

@@ -10,7 +10,7 @@ import pytest
 import trimesh
 
 from cloudsketch.v1 import common_pb2, retrieval_pb2, retrieval_pb2_grpc
-from services.core import formats
+from services.core import convert, formats
 from services.core.camera import Camera
 from services.core.geometry import normalize_mesh
 from services.core.limits import Limits
@@ -27,8 +27,16 @@ from .conftest import INDEX_CLASSES, assert_health_and_reflection, assert_status
 
 
 @pytest.fixture(scope="module")
-def retrieval_address(index_dir, models_dir):
-    config = load_config(port=0, index_dir=index_dir, model_dir=models_dir, limits=Limits(max_k=20))
+def render_address(models_dir):
+    with running(RenderService(render_config(port=0, model_dir=models_dir))) as address:
+        yield address
+
+
+@pytest.fixture(scope="module")
+def retrieval_address(index_dir, models_dir, render_address):
+    """The retrieval service, refining its top hits with views drawn by a real render service."""
+    config = load_config(port=0, index_dir=index_dir, model_dir=models_dir, limits=Limits(max_k=20),
+                         render_address=render_address)
     with running(RetrievalService(config)) as address:
         yield address
 
@@ -94,32 +102,65 @@ def test_category_filter_and_hit_fields(stub, models_dir):
     assert abs(np.linalg.norm(d) - 1) < 1e-5 and h.view_camera.width == 256
 
 
-def test_search_ranks_with_the_configured_class_pooling(stub, index_dir, models_dir, channel_to, monkeypatch):
-    """The service's hits are the index's pooled ranking; class_pooling = 0 gives the models' own
-    scores; a bad setting is refused when the config loads."""
+def test_search_ranks_with_the_configured_class_pooling_and_refinement(stub, index_dir, models_dir, channel_to,
+                                                                        monkeypatch):
+    """The service's hits are the index's pooled ranking with the top models refined by views the
+    render service drew (the same as drawn in-process); class_pooling = 0 and refine_top = 0 give
+    the models' own scores; a bad setting is refused when the config loads."""
+    from services.retrieval import view_refinement
     from services.retrieval.class_pooling import ClassPooling
     from services.retrieval.index import SketchIndex
+    from services.retrieval.view_drawers import LocalDrawer
 
     renderer = PyrenderRenderer()
     mesh, _ = normalize_mesh(formats.load_mesh(sorted(models_dir.glob("Chair/*.off"))[1]))
     sketch = draw(renderer, mesh, Camera.from_direction([0.6, 0.3, 0.7]))
     renderer.close()
     index = SketchIndex.load(index_dir)
-    pooled = index.search(sketch, k=10, pooling=RetrievalConfig().pooling)
+    config = RetrievalConfig()
+    drawer = LocalDrawer(index)
+    refined = view_refinement.search(index, sketch, 10, None, config.pooling, None, config.refinement, drawer)
+    drawer.close()
+    pooled = index.search(sketch, k=10, pooling=config.pooling)
+    before = {h.model_id: h.score for h in pooled}
+    assert any(h.score > before[h.model_id] + 1e-4 for h in refined if h.model_id in before)
+    assert refined[0].category == pooled[0].category  # refinement picks the model, not the class
     resp = stub.Search(retrieval_pb2.SearchRequest(sketch=_png(sketch), k=10), timeout=30)
-    assert [h.model_id for h in resp.hits] == [h.model_id for h in pooled]
-    np.testing.assert_allclose([h.score for h in resp.hits], [h.score for h in pooled], atol=1e-5)
+    assert [h.model_id for h in resp.hits] == [h.model_id for h in refined]
+    np.testing.assert_allclose([h.score for h in resp.hits], [h.score for h in refined], atol=1e-4)
+    np.testing.assert_allclose([convert.vec3_from_proto(h.view_direction) for h in resp.hits],
+                               [h.direction for h in refined], atol=1e-5)
     raw = index.search(sketch, k=10)
     assert [h.model_id for h in raw] == [h.model_id for h in index.search(sketch, k=10, pooling=ClassPooling(0.0))]
-    with running(RetrievalService(load_config(port=0, index_dir=index_dir, class_pooling=0.0))) as address:
+    with running(RetrievalService(load_config(port=0, index_dir=index_dir, class_pooling=0.0,
+                                              refine_top=0))) as address:
         plain = retrieval_pb2_grpc.RetrievalStub(channel_to(address)).Search(
             retrieval_pb2.SearchRequest(sketch=_png(sketch), k=10), timeout=30)
     assert [(h.model_id, round(h.score, 5)) for h in plain.hits] == [(h.model_id, round(h.score, 5)) for h in raw]
     with pytest.raises(ValueError, match="class pooling weight must be in"):
         load_config(port=0, index_dir=index_dir, class_pooling=1.5)
+    with pytest.raises(ValueError, match="view refinement: ring_deg"):
+        load_config(port=0, index_dir=index_dir, refine_ring_deg=0.0)
     monkeypatch.setenv("CLOUDSKETCH_RETRIEVAL_CLASS_POOLING_TOP", "0")
     with pytest.raises(ValueError, match="class pooling top must be"):
         load_config()
+
+
+def test_search_with_render_down_answers_unrefined(index_dir, models_dir, channel_to, caplog):
+    """No render service: Search still answers (the pooled ranking, unrefined) and says why in the log."""
+    from services.retrieval.index import SketchIndex
+
+    renderer = PyrenderRenderer()
+    mesh, _ = normalize_mesh(formats.load_mesh(sorted(models_dir.glob("Cup/*.off"))[2]))
+    sketch = draw(renderer, mesh, Camera.from_direction([0.2, 0.6, 0.7]))
+    renderer.close()
+    pooled = SketchIndex.load(index_dir).search(sketch, k=5, pooling=RetrievalConfig().pooling)
+    config = load_config(port=0, index_dir=index_dir, render_address="127.0.0.1:1")
+    with caplog.at_level("WARNING", logger="cloudsketch.retrieval"), running(RetrievalService(config)) as address:
+        resp = retrieval_pb2_grpc.RetrievalStub(channel_to(address)).Search(
+            retrieval_pb2.SearchRequest(sketch=_png(sketch), k=5), timeout=30)
+    assert [(h.model_id, round(h.score, 5)) for h in resp.hits] == [(h.model_id, round(h.score, 5)) for h in pooled]
+    assert "view refinement skipped" in caplog.text and "UNAVAILABLE" in caplog.text
 
 
 def test_status_codes(stub):

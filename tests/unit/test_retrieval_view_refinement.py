@@ -1,0 +1,158 @@
+"""View refinement: the top models re-scored at views rendered around their best view (real meshes,
+real rendering, a small real index)."""
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+from services.core.camera import Camera
+from services.core.formats import load_mesh
+from services.core.geometry import normalize_mesh
+from services.core.views import view_set
+from services.render.line_drawing import draw
+from services.retrieval import view_refinement
+from services.retrieval.class_pooling import ClassPooling
+from services.retrieval.index import SketchIndex
+from services.retrieval.view_drawers import LocalDrawer
+from services.retrieval.view_refinement import DrawingUnavailable, ViewRefinement
+
+VIEWS = "fibonacci-20"  # about 45 degrees apart: a sketch between views is far from every one
+RING = ViewRefinement(top=4, ring=6, ring_deg=20.0)
+OFF_VIEW = RING.directions_around(view_set(VIEWS)[10])[1]  # 20 degrees off a database view, on its ring
+
+
+@pytest.fixture(scope="module")
+def small_index(psb_dir, tmp_path_factory):
+    """Two chairs and two cups, galif-bof on 20 views, built by the index build's code."""
+    from clients.cli.index_build import build_index
+
+    root = tmp_path_factory.mktemp("models")
+    for cls in ("Chair", "Cup"):
+        (root / cls).mkdir()
+        for path in sorted((psb_dir / cls).glob("*.off"), key=lambda p: int(p.stem))[:2]:
+            shutil.copy(path, root / cls / path.name)
+    out = tmp_path_factory.mktemp("index") / "idx"
+    build_index(root, out, descriptor="galif-bof", view_set=VIEWS, vocab_size=64, workers=1, progress=False)
+    return SketchIndex.load(out)
+
+
+@pytest.fixture(scope="module")
+def drawer(small_index):
+    d = LocalDrawer(small_index)
+    yield d
+    d.close()
+
+
+def _sketch(index, model_id, direction):
+    mesh, _ = normalize_mesh(load_mesh(index.model(model_id).source))
+    with_renderer = LocalDrawer(index)
+    try:
+        return with_renderer([(model_id, [index.view_camera(direction)])])[0][0] if direction is not None else mesh
+    finally:
+        with_renderer.close()
+
+
+@pytest.mark.parametrize("kw,message", [({"top": -1}, "top"), ({"top": 51}, "top"), ({"ring": 0}, "ring"),
+                                        ({"ring_deg": 0.0}, "ring_deg"), ({"ring_deg": 45.0}, "ring_deg")])
+def test_bad_settings_are_refused(kw, message):
+    with pytest.raises(ValueError, match=f"view refinement: {message}"):
+        ViewRefinement(**kw)
+
+
+@pytest.mark.parametrize("direction", [(0.3, 0.4, 0.87), (0.0, 1.0, 0.0), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0)])
+def test_the_ring_is_ring_deg_around_the_view(direction):
+    r = ViewRefinement(ring=6, ring_deg=6.0)
+    d = np.asarray(direction) / np.linalg.norm(direction)
+    ring = r.directions_around(direction)
+    assert ring.shape == (6, 3)
+    assert np.allclose(np.linalg.norm(ring, axis=1), 1.0)
+    assert np.allclose(np.degrees(np.arccos(np.clip(ring @ d, -1, 1))), 6.0)
+    spokes = ring - (ring @ d)[:, None] * d
+    spokes /= np.linalg.norm(spokes, axis=1, keepdims=True)
+    assert np.allclose(np.degrees(np.arccos(np.clip(np.sum(spokes * np.roll(spokes, 1, axis=0), axis=1), -1, 1))), 60)
+
+
+def test_local_drawer_draws_as_the_index_build_did(small_index, drawer):
+    """The drawer's view of a database direction is the database's drawing: same descriptor vector."""
+    model = small_index.models[0]
+    direction = view_set(VIEWS)[3]
+    image = drawer([(model.model_id, [small_index.view_camera(direction)])])[0][0]
+    hits = small_index.search(image, k=1)
+    assert hits[0].model_id == model.model_id and hits[0].view_index == 3
+    assert hits[0].score == pytest.approx(1.0, abs=1e-3)  # float32 encoding: not bit-identical
+
+
+def test_refinement_finds_the_sketchs_view_of_the_right_model(small_index, drawer):
+    target = small_index.models[0].model_id
+    sketch = _sketch(small_index, target, OFF_VIEW)
+    plain = small_index.search(sketch, k=4)
+    refined = view_refinement.search(small_index, sketch, 4, None, None, None, RING, drawer)
+    assert sorted(h.model_id for h in refined) == sorted(h.model_id for h in plain)
+    assert refined[0].category == plain[0].category
+    before, after = ({h.model_id: h for h in hits} for hits in (plain, refined))
+    other = [h.model_id for h in plain if h.category != plain[0].category]
+    assert other and all(after[m] == before[m] for m in other)  # only the first category is refined
+    for model_id, hit in after.items():
+        assert hit.score >= before[model_id].score - 1e-9  # a model's score never falls
+    assert before[target].view_index == 10 and before[target].score < 0.95
+    hit = refined[0]
+    assert hit.model_id == target and hit.view_index == 10  # the database view it refined
+    assert hit.score == pytest.approx(1.0, abs=1e-3)  # the ring passes through the sketch's own view
+    assert np.allclose(hit.direction, OFF_VIEW, atol=1e-6) and hit.view_score == hit.score
+    assert [h.score for h in refined] == sorted((h.score for h in refined), reverse=True)
+
+
+def test_pooled_scores_move_by_the_models_share(small_index, drawer):
+    sketch = _sketch(small_index, small_index.models[1].model_id, OFF_VIEW)
+    pooling = ClassPooling(0.5, 1)
+    plain = {h.model_id: h for h in small_index.search(sketch, k=4, pooling=pooling)}
+    refined = view_refinement.search(small_index, sketch, 4, None, pooling, None, RING, drawer)
+    for h in refined:
+        gain = h.view_score - plain[h.model_id].view_score
+        assert gain >= 0 and h.score == pytest.approx(plain[h.model_id].score + 0.5 * gain, abs=1e-6)
+
+
+def test_fewer_hits_than_top_and_the_rest_untouched(small_index, drawer):
+    sketch = _sketch(small_index, small_index.models[2].model_id, OFF_VIEW)
+    one = view_refinement.search(small_index, sketch, 1, None, None, None, RING, drawer)
+    four = view_refinement.search(small_index, sketch, 4, None, None, None, RING, drawer)
+    assert len(one) == 1 and one[0] == four[0]  # refined among the top 4, then cut to k
+    partial = view_refinement.search(small_index, sketch, 4, None, None, None, ViewRefinement(1, 6, 20.0), drawer)
+    plain = small_index.search(sketch, k=4)
+    assert partial[1:] == [h for h in plain if h.model_id != partial[0].model_id][:3]
+
+
+def test_off_or_no_drawer_is_the_plain_search(small_index, drawer):
+    sketch = _sketch(small_index, small_index.models[0].model_id, OFF_VIEW)
+    plain = small_index.search(sketch, k=4)
+    assert view_refinement.search(small_index, sketch, 4, None, None, None, ViewRefinement(top=0), drawer) == plain
+    assert view_refinement.search(small_index, sketch, 4, None, None, None, ViewRefinement(), None) == plain
+
+
+def test_a_missing_mesh_leaves_the_search_unrefined(small_index, tmp_path, caplog):
+    sketch = _sketch(small_index, small_index.models[0].model_id, OFF_VIEW)
+    plain = small_index.search(sketch, k=4)
+    moved = SketchIndex.create(small_index.descriptor, type(small_index.backend)(small_index.descriptor.dim),
+                               small_index.view_set, small_index.camera_params)
+    vectors = small_index.backend._index.reconstruct_n(0, small_index.backend.ntotal)
+    for pos, m in enumerate(small_index.models):
+        rows = small_index._views["model"] == pos
+        moved.add_encoded(m.model_id, m.category, str(tmp_path / "gone.off"), vectors[rows],
+                          small_index._views["direction"][rows], m.faces)
+    gone = LocalDrawer(moved)
+    with pytest.raises(DrawingUnavailable, match="gone.off"):
+        gone([(moved.models[0].model_id, [Camera()])])
+    with caplog.at_level("WARNING", logger="cloudsketch.retrieval"):
+        hits = view_refinement.search(moved, sketch, 4, None, None, None, ViewRefinement(), gone)
+    assert [(h.model_id, round(h.score, 5)) for h in hits] == [(h.model_id, round(h.score, 5)) for h in plain]
+    assert "view refinement skipped" in caplog.text
+    gone.close()
+
+
+def test_the_drawn_sketch_is_a_real_line_drawing(small_index, renderer):
+    """_sketch draws through the same line drawing code as the database (a sanity check of the test)."""
+    mesh = _sketch(small_index, small_index.models[0].model_id, None)
+    img = draw(renderer, mesh, Camera.from_direction(OFF_VIEW))
+    assert img.dtype == np.uint8 and (img < 128).sum() > 200
