@@ -49,18 +49,24 @@ def test_search_json_lines_are_stable(index_dir, sketch_png, tmp_path):
     assert [rec["sketch"] for rec in lines] == [str(sketch_png), str(bad)]  # in order
     hits = lines[0]["hits"]
     assert len(hits) == 3 and set(hits[0]) == {"model_id", "category", "score", "view"}
-    assert set(hits[0]["view"]) == {"index", "direction"} and hits[0]["model_id"].count("/") == 1
+    assert set(hits[0]["view"]) == {"index", "direction", "roll_deg"} and hits[0]["model_id"].count("/") == 1
     assert hits[0]["category"] == hits[0]["model_id"].split("/")[0]
     assert "error" in lines[1] and "bad.png" in lines[1]["error"]
 
 
-def test_search_over_grpc_matches_in_process(index_dir, sketch_png):
+def test_search_over_grpc_matches_in_process(index_dir, models_dir, sketch_png):
+    """The same ranking, refined views included: drawn in-process, or by the render service."""
+    from services.render.server import RenderService
+    from services.render.server import load_config as render_config
     from services.retrieval.server import RetrievalService, load_config
 
     local = json.loads(cli("search", sketch_png, "--index", index_dir, "--top", "5", "--json").stdout)
-    with running(RetrievalService(load_config(port=0, index_dir=index_dir))) as address:
+    with running(RenderService(render_config(port=0, model_dir=models_dir))) as render, \
+            running(RetrievalService(load_config(port=0, index_dir=index_dir, render_address=render))) as address:
         remote = json.loads(cli("search", sketch_png, "--server", address, "--top", "5", "--json").stdout)
     assert [h["model_id"] for h in remote["hits"]] == [h["model_id"] for h in local["hits"]]
+    # The cameras travel as float32: a drawn view may differ by a few pixels.
+    assert [h["score"] for h in remote["hits"]] == pytest.approx([h["score"] for h in local["hits"]], abs=5e-3)
 
 
 def test_up_starts_everything_and_stops_on_ctrl_c(models_dir, index_dir):

@@ -128,10 +128,10 @@ class _FakeIndex:
         self.models = [ModelEntry(f"{c}/{i}", c, "", None, 1) for c, i in
                        (("A", 1), ("A", 2), ("B", 3), ("B", 4))]
 
-    def search(self, image, k, pooling=None):
+    def search(self, image, k, category=None, views_per_model=1, pooling=None, turns=None):
         from services.retrieval.index import Hit
 
-        assert pooling is None  # evaluate passes what it is given
+        assert pooling is None and turns is None and category is None  # evaluate passes what it is given
 
         if not (image < 128).any():
             raise ValueError("sketch has no strokes")

@@ -59,7 +59,7 @@ def test_summary_counts_failures_as_max_sketches_and_checks_targets():
         el.LoopSettings(regime="nope")
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(600)  # builds the demo index first when no cache has it (3 min on 2 busy cores)
 def test_leave_one_out_run_on_the_demo_database(monkeypatch):
     from clients.cli.demo import ensure_database
 
