@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,10 @@ class Descriptor(ABC):
     @abstractmethod
     def compute(self, image: np.ndarray) -> np.ndarray:
         """(dim,) float32, L2-normalised."""
+
+    def compute_many(self, images: Sequence[np.ndarray]) -> np.ndarray:
+        """(n, dim): compute() of each image; a descriptor that can batch its work overrides it."""
+        return np.stack([self.compute(img) for img in images]) if len(images) else np.zeros((0, self.dim), np.float32)
 
     @abstractmethod
     def save(self, directory: Path) -> list[str]:

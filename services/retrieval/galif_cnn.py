@@ -71,7 +71,13 @@ class GalifCnn(Descriptor):
         return np.hstack([np.sqrt(w) * g, np.sqrt(1 - w) * c]).astype(np.float32)
 
     def compute(self, image: np.ndarray) -> np.ndarray:
-        return self.encode_many([(self.galif.local_features(image), self.cnn.query_features(image))])[0]
+        return self.compute_many([image])[0]
+
+    def compute_many(self, images: Sequence[np.ndarray]) -> np.ndarray:
+        """One network pass for all (view refinement describes 24 drawings a search)."""
+        if not len(images):
+            return np.zeros((0, self.dim), np.float32)
+        return self.encode_many([(self.galif.local_features(img), self.cnn.query_features(img)) for img in images])
 
     # --- persistence: each part writes its own files into the index directory --------------------
     def save(self, directory: Path) -> list[str]:

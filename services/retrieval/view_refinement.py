@@ -101,13 +101,7 @@ def refine(index: SketchIndex, query: np.ndarray, hits: Sequence[Hit], refinemen
                        for h, dirs in zip(top, plans, strict=True)])
     refined = []
     for hit, dirs, images in zip(top, plans, drawings, strict=True):
-        cosines = np.full(len(dirs), -np.inf)
-        for i, img in enumerate(images):
-            try:
-                cosines[i] = float(np.dot(index.descriptor.compute(img), query))
-            except ValueError:  # an empty drawing: no score
-                pass
-        cosines -= turn_penalty if hit.roll_deg else 0.0
+        cosines = _cosines(index.descriptor, images, query) - (turn_penalty if hit.roll_deg else 0.0)
         i = int(np.argmax(cosines))
         own = hit.score if hit.view_score is None else hit.view_score
         if cosines[i] > own:
@@ -119,3 +113,17 @@ def refine(index: SketchIndex, query: np.ndarray, hits: Sequence[Hit], refinemen
         out[i] = hit
     out.sort(key=lambda h: -h.score)  # stable: ties keep the search's order
     return out
+
+
+def _cosines(descriptor, images: Sequence[np.ndarray], query: np.ndarray) -> np.ndarray:
+    """Each drawing's cosine with the query, in one batch; an empty drawing (no strokes) gets -inf."""
+    try:
+        return descriptor.compute_many(images).astype(np.float64) @ query
+    except ValueError:
+        out = np.full(len(images), -np.inf)
+        for i, img in enumerate(images):
+            try:
+                out[i] = float(np.dot(descriptor.compute(img), query))
+            except ValueError:
+                pass
+        return out

@@ -34,6 +34,15 @@ def test_vector_is_both_parts_weighted(index):
     assert float(v @ d.compute(other)) == pytest.approx(expected, abs=1e-5)
 
 
+def test_compute_many_is_compute_in_one_batch(index):
+    d = index.descriptor
+    images = [draw(s, width=w) for s in SHAPES for w in (1, 4)]
+    np.testing.assert_allclose(d.compute_many(images), np.stack([d.compute(i) for i in images]), atol=1e-5)
+    assert d.compute_many([]).shape == (0, d.dim)
+    with pytest.raises(ValueError, match="no strokes"):
+        d.compute_many([images[0], np.full((64, 64), 255, np.uint8)])
+
+
 def test_search_finds_the_shape(index):
     for s in SHAPES:
         assert index.search(draw(s, scale=0.2, offset=(30, -20), width=4), k=1)[0].category == s

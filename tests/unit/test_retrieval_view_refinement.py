@@ -156,3 +156,14 @@ def test_the_drawn_sketch_is_a_real_line_drawing(small_index, renderer):
     mesh = _sketch(small_index, small_index.models[0].model_id, None)
     img = draw(renderer, mesh, Camera.from_direction(OFF_VIEW))
     assert img.dtype == np.uint8 and (img < 128).sum() > 200
+
+
+def test_an_empty_drawn_view_scores_nothing(small_index):
+    """A drawn view with no strokes (the model out of frame) gets -inf; the others keep their cosines."""
+    from services.retrieval.view_refinement import _cosines
+
+    image = _sketch(small_index, small_index.models[0].model_id, OFF_VIEW)
+    q = small_index.descriptor.compute(image)
+    views = [image, np.full_like(image, 255)]
+    out = _cosines(small_index.descriptor, views, q)
+    assert out[0] == pytest.approx(1.0, abs=1e-5) and out[1] == -np.inf
