@@ -74,11 +74,16 @@ def search(index: SketchIndex, sketch: np.ndarray, k: int, category: str | None,
     if refinement is None or not refinement.active or drawer is None:
         return index.search(sketch, k, category, pooling=pooling, turns=turns)
     # The first category's best models are looked for among a few more hits than k.
-    hits = index.search(sketch, max(k, 3 * refinement.top), category, pooling=pooling, turns=turns)
+    wanted = max(k, 3 * refinement.top)
+    query = index.descriptor.compute(sketch)  # once: the search (unturned) and the refinement share it
+    if turns is not None and turns.active:
+        hits = index.search(sketch, wanted, category, pooling=pooling, turns=turns)
+    else:
+        hits = index.search_vector(query, wanted, category, pooling=pooling)
     weight = pooling.weight if pooling is not None and pooling.active and not category else 0.0
     penalty = turns.penalty if turns is not None and turns.active else 0.0
     try:
-        return refine(index, index.descriptor.compute(sketch), hits, refinement, drawer, weight, penalty)[:k]
+        return refine(index, query, hits, refinement, drawer, weight, penalty)[:k]
     except DrawingUnavailable as exc:
         log.warning("view refinement skipped: %s", exc)
         return hits[:k]
