@@ -51,13 +51,16 @@ class RetrievalServicer(retrieval_pb2_grpc.RetrievalServicer):
                                       self.refinement, lambda requests: self._draw(requests, context))
         return retrieval_pb2.SearchResponse(hits=[hit_to_proto(h, self.index) for h in hits])
 
+    def _line_mode(self) -> int:
+        """The render request's line mode: the one the index was drawn with."""
+        return LINE_MODES.get(self.index.camera_params.get("line_mode", self.config.line_mode), 0)
+
     def _draw(self, requests, context) -> list[list[np.ndarray]]:
         """View refinement's drawings, by the render service: one RenderViews per model, concurrently."""
-        mode = LINE_MODES.get(self.index.camera_params.get("line_mode", self.config.line_mode), 0)
         timeout = downstream_timeout(context, self.config.downstream_timeout_s)
         futures = [self._render.RenderViews.future(render_pb2.RenderViewsRequest(
             model=common_pb2.ModelRef(model_id=model_id), cameras=[convert.camera_to_proto(c) for c in cameras],
-            line_mode=mode, skip_shaded=True), timeout=timeout) for model_id, cameras in requests]
+            line_mode=self._line_mode(), skip_shaded=True), timeout=timeout) for model_id, cameras in requests]
         try:
             return [[formats.load_image(v.line_drawing.data, name="line drawing") for v in f.result().views]
                     for f in futures]
@@ -88,7 +91,7 @@ class RetrievalServicer(retrieval_pb2_grpc.RetrievalServicer):
         cam = self.index.camera_params
         req = render_pb2.RenderViewsRequest(
             model=common_pb2.ModelRef(mesh=m.mesh), view_set=self.index.view_set, skip_shaded=True,
-            line_mode=LINE_MODES.get(cam.get("line_mode", self.config.line_mode), 0),
+            line_mode=self._line_mode(),
             width=int(cam.get("width", 256)), height=int(cam.get("height", 256)))
         resp = self._render.RenderViews(req, timeout=downstream_timeout(context, self.config.downstream_timeout_s))
         drawings = [formats.load_image(v.line_drawing.data, name="line drawing") for v in resp.views]
