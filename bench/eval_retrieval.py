@@ -59,11 +59,12 @@ def _angle_deg(a, b) -> float:
 
 
 def evaluate(index, queries: Iterable[Query], progress: bool = False, pooling=None, turns=None,
-             refinement=None) -> dict:
+             refinement=None, category_turns=None) -> dict:
     """Rank all models of `index` for every query and measure. Queries of a class the index does
     not hold are skipped (counted); a query the descriptor cannot encode (no strokes) gets an
     empty ranking, so it scores 0. pooling, turns, refinement: the ClassPooling, QueryTurns and
-    ViewRefinement the ranking uses (as the service does; refinement draws with a LocalDrawer)."""
+    ViewRefinement the ranking uses (as the service does; refinement draws with a LocalDrawer).
+    category_turns: query -> the category turns to search it with (cross-validation); None: the index's."""
     from services.retrieval import view_refinement
     from services.retrieval.view_drawers import LocalDrawer
 
@@ -87,6 +88,8 @@ def evaluate(index, queries: Iterable[Query], progress: bool = False, pooling=No
             continue
         t0 = time.perf_counter()
         error = None
+        if category_turns is not None:
+            index.set_category_turns(category_turns(q))
         try:
             hits = view_refinement.search(index, q.image, n_models, None, pooling, turns, refinement, drawer)
         except ValueError as exc:  # e.g. "sketch has no strokes"
@@ -181,18 +184,50 @@ def part_index(index, part: str):
     for pos, m in enumerate(index.models):
         rows = owners == pos
         out.add_encoded(m.model_id, m.category, m.source, vectors[rows], index._views["direction"][rows], m.faces)
+    out.set_category_turns(index.category_turns)
     return out
+
+
+def parse_category_turns(spec: str | None):
+    """--category-turns: None or 'index' (the index's own), 'none', 'cv' (cross-validated, human
+    queries), or 'Ant:90,Bird:90+270' (category:degrees, + between a category's turns)."""
+    if spec in (None, "index", "none", "cv"):
+        return spec
+    out = {}
+    for part in filter(None, (x.strip() for x in spec.split(","))):
+        category, sep, degrees = part.partition(":")
+        if not sep or not category or not degrees:
+            raise ValueError(f"category turns: expected Category:degrees, got {part!r}")
+        out[category] = tuple(int(d) for d in degrees.split("+"))
+    return out
+
+
+def cross_validated_turns(index, queries: Sequence[Query], folds: int = 2, pooling=None):
+    """Category turns for each query calibrated on the other folds' queries only (a query's fold:
+    its numeric key modulo folds), as (query -> turns, each fold's calibration JSON)."""
+    from services.retrieval.turn_calibration import calibrate_turns
+
+    def fold_of(q):
+        return int(q.key_id) % folds if q.key_id.isdigit() else sum(map(ord, q.key_id)) % folds
+
+    per_fold, described = [], []
+    for f in range(folds):
+        calibration = calibrate_turns(index, [(q.image, q.psb_class) for q in queries if fold_of(q) != f],
+                                      pooling=pooling)
+        per_fold.append(calibration.turns)
+        described.append({"fold": f, "queries": sum(fold_of(q) == f for q in queries), **calibration.to_json()})
+    return (lambda q: per_fold[fold_of(q)]), described
 
 
 def run(index_dir: Path | str, query_set: str, models_dir: Path | str = DEFAULT_MODELS,
         quickdraw_dir: Path | str = DEFAULT_QUICKDRAW, seed: int = 0, per_model: int = 2,
         progress: bool = False, parts: bool = False, pooling=None, turns=None, refinement=None,
-        **query_kw) -> dict:
+        category_turns=None, **query_kw) -> dict:
     """Evaluate the index in index_dir on a query set ('synthetic' or 'human'); returns the results
     (what the CLI writes as JSON). parts: a galif-cnn index's parts answer the same queries too
     (result["parts"]). pooling: the ClassPooling to rank with (default: the retrieval service's
     configured default). turns, refinement: the QueryTurns and ViewRefinement (default: the service's).
-    query_kw: see make_queries."""
+    category_turns: see parse_category_turns (a dict sets them). query_kw: see make_queries."""
     from services.retrieval.index import SketchIndex
 
     pooling = RetrievalConfig().pooling if pooling is None else pooling
@@ -203,10 +238,20 @@ def run(index_dir: Path | str, query_set: str, models_dir: Path | str = DEFAULT_
     index = SketchIndex.load(index_dir)
     load_s = time.perf_counter() - t0
     queries, described = make_queries(index, query_set, models_dir, quickdraw_dir, seed, per_model, **query_kw)
-    if parts:
+    if parts or category_turns == "cv":
         queries = list(queries)
+    per_query_turns, calibration = None, None
+    if category_turns == "cv":
+        if query_set != "human":
+            raise ValueError("cross-validated category turns need labelled human sketches (--queries human)")
+        per_query_turns, calibration = cross_validated_turns(index, queries, pooling=pooling)
+    elif category_turns == "none":
+        index.set_category_turns({})
+    elif isinstance(category_turns, dict):
+        index.set_category_turns(category_turns)
     t0 = time.perf_counter()
-    result = evaluate(index, queries, progress=progress, pooling=pooling, turns=turns, refinement=refinement)
+    result = evaluate(index, queries, progress=progress, pooling=pooling, turns=turns, refinement=refinement,
+                      category_turns=per_query_turns)
     if parts:
         result["parts"] = {}
         for part in ("galif", "cnn"):
@@ -218,6 +263,8 @@ def run(index_dir: Path | str, query_set: str, models_dir: Path | str = DEFAULT_
                        "descriptor_params": getattr(index.descriptor, "params", dict)()}
     result["class_pooling"] = {"weight": pooling.weight, "top": pooling.top}
     result["query_turns"] = {"degrees": list(turns.degrees), "penalty": turns.penalty}
+    result["category_turns"] = ({"cross_validated": calibration} if calibration is not None
+                                else {c: list(d) for c, d in index.category_turns.items()})
     result["view_refinement"] = {"top": refinement.top, "ring": refinement.ring, "ring_deg": refinement.ring_deg}
     result["machine"] = machine()
     result["date"] = time.strftime("%Y-%m-%d %H:%M")
@@ -439,6 +486,9 @@ def main(argv=None) -> int:
                         "retrieval service's; 0: the sketch as drawn only)")
     p.add_argument("--turn-penalty", type=float, default=RetrievalConfig.query_turn_penalty,
                    help="what a turned match loses from its cosine")
+    p.add_argument("--category-turns", default="index",
+                   help="'index' (its own, default), 'none', 'cv' (human queries: calibrated on the other half "
+                        "of the sketches, services.retrieval.turn_calibration) or Category:degrees,...")
     p.add_argument("--refine-top", type=int, default=RetrievalConfig.refine_top,
                    help="models re-scored at views drawn around the sketch's (default: the retrieval service's; "
                         "0: off)")
@@ -460,10 +510,11 @@ def main(argv=None) -> int:
         pooling = ClassPooling(a.class_pooling, a.class_pooling_top)
         turns = QueryTurns(tuple(float(d) for d in a.turns.split(",") if d.strip()), a.turn_penalty)
         refinement = ViewRefinement(a.refine_top, a.refine_ring, a.refine_ring_deg)
+        category_turns = parse_category_turns(a.category_turns)
     except ValueError as exc:
         p.error(str(exc))
     result = run(a.index, a.queries, a.models, a.quickdraw, a.seed, a.per_model, progress=not a.quiet, parts=a.parts,
-                 pooling=pooling, turns=turns, refinement=refinement,
+                 pooling=pooling, turns=turns, refinement=refinement, category_turns=category_turns,
                  min_offset_deg=a.min_offset, max_offset_deg=a.max_offset or None, perturb=not a.clean,
                  line_widths=tuple(int(w) for w in a.line_widths.split(",")),
                  human_width=a.human_width, human_scale_to=a.human_scale,

@@ -25,6 +25,12 @@ def _index_build(args) -> int:
     return 0
 
 
+def _calibrate_turns(args) -> int:
+    from .calibrate_turns import run_calibrate_turns
+
+    return run_calibrate_turns(args)
+
+
 def _search(args) -> int:
     from .search import run_search
 
@@ -82,6 +88,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--workers", type=int, default=None, help="render processes (default: all cores)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=_index_build)
+    c = idx.add_parser("calibrate-turns", help="measure from people's sketches which categories are stored on "
+                       "their side; writes the category turns into the index")
+    c.add_argument("--index", type=Path, required=True, help="index directory (updated unless --dry-run)")
+    c.add_argument("--sketches", type=Path, required=True, help="folder of <Category>/<name>.png sketches")
+    c.add_argument("--candidates", default="90,180,270", help="quarter turns to try (degrees, comma-separated)")
+    c.add_argument("--min-gain", type=int, default=2, help="sketches a turn must put right, net (default 2)")
+    c.add_argument("--dry-run", action="store_true", help="print the turns, leave the index as it is")
+    c.set_defaults(func=_calibrate_turns)
 
     q = sub.add_parser("search", help="retrieve models for sketch images; one JSON line per sketch")
     q.add_argument("sketches", nargs="+", type=Path)

@@ -70,7 +70,7 @@ class GetIndexInfoRequest(_message.Message):
     def __init__(self) -> None: ...
 
 class IndexInfo(_message.Message):
-    __slots__ = ("descriptor", "backend", "view_set", "models", "views", "categories", "created")
+    __slots__ = ("descriptor", "backend", "view_set", "models", "views", "categories", "created", "category_turns")
     DESCRIPTOR_FIELD_NUMBER: _ClassVar[int]
     BACKEND_FIELD_NUMBER: _ClassVar[int]
     VIEW_SET_FIELD_NUMBER: _ClassVar[int]
@@ -78,6 +78,7 @@ class IndexInfo(_message.Message):
     VIEWS_FIELD_NUMBER: _ClassVar[int]
     CATEGORIES_FIELD_NUMBER: _ClassVar[int]
     CREATED_FIELD_NUMBER: _ClassVar[int]
+    CATEGORY_TURNS_FIELD_NUMBER: _ClassVar[int]
     descriptor: str
     backend: str
     view_set: str
@@ -85,4 +86,13 @@ class IndexInfo(_message.Message):
     views: int
     categories: _containers.RepeatedScalarFieldContainer[str]
     created: str
-    def __init__(self, descriptor: _Optional[str] = ..., backend: _Optional[str] = ..., view_set: _Optional[str] = ..., models: _Optional[int] = ..., views: _Optional[int] = ..., categories: _Optional[_Iterable[str]] = ..., created: _Optional[str] = ...) -> None: ...
+    category_turns: _containers.RepeatedCompositeFieldContainer[CategoryTurns]
+    def __init__(self, descriptor: _Optional[str] = ..., backend: _Optional[str] = ..., view_set: _Optional[str] = ..., models: _Optional[int] = ..., views: _Optional[int] = ..., categories: _Optional[_Iterable[str]] = ..., created: _Optional[str] = ..., category_turns: _Optional[_Iterable[_Union[CategoryTurns, _Mapping]]] = ...) -> None: ...
+
+class CategoryTurns(_message.Message):
+    __slots__ = ("category", "degrees")
+    CATEGORY_FIELD_NUMBER: _ClassVar[int]
+    DEGREES_FIELD_NUMBER: _ClassVar[int]
+    category: str
+    degrees: _containers.RepeatedScalarFieldContainer[int]
+    def __init__(self, category: _Optional[str] = ..., degrees: _Optional[_Iterable[int]] = ...) -> None: ...

@@ -134,6 +134,7 @@ class SketchIndex:
         self._categories: dict[str, int] = {}
         self._model_category = np.zeros(0, dtype=np.int32)  # model position -> category code
         self._views = np.zeros(0, dtype=VIEW_DTYPE)
+        self._category_turns: dict[str, tuple[int, ...]] = {}
 
     @classmethod
     def create(cls, descriptor: Descriptor, backend: IndexBackend, view_set_name: str,
@@ -175,7 +176,8 @@ class SketchIndex:
         with self._lock:
             return {"descriptor": self.descriptor.name, "backend": self.backend.name,
                     "view_set": self.view_set, "models": self.model_count, "views": self.view_count,
-                    "categories": self.categories, "created": self.created}
+                    "categories": self.categories, "created": self.created,
+                    "category_turns": {c: list(d) for c, d in self._category_turns.items()}}
 
     def view_camera(self, direction, roll_deg: float = 0.0) -> Camera:
         """The camera a view direction was rendered with (the index's camera params), turned by a
@@ -243,18 +245,50 @@ class SketchIndex:
         the sketch turned (services.retrieval.query_turns); a view's score is its best turn's.
         """
         self._check_query(k, category, views_per_model)
-        if turns is None or not turns.active:
+        turns = self.turns_for(turns)
+        if not turns.active:
             return self.search_vector(self.descriptor.compute(sketch), k, category, views_per_model, pooling)
         vectors = np.stack([self.descriptor.compute(t) for t in turns.turned(sketch)]).astype(np.float32)
+        return self.search_turned(vectors, turns, k, category, views_per_model, pooling)
+
+    def search_turned(self, vectors: np.ndarray, turns: QueryTurns, k: int = 10, category: str | None = None,
+                      views_per_model: int = 1, pooling: ClassPooling | None = None) -> list[Hit]:
+        """search with the sketch's vectors already computed, one per turns.all_degrees (in order)."""
+        self._check_query(k, category, views_per_model)
         with self._lock:
             if self.backend.ntotal == 0:
                 return []
             allowed = self._category_filter(category)
-            scores, rows, turn = self._rank_turned(vectors, turns.penalties())
-            rolls = np.array([turns.roll_deg(t) for t in range(len(turns.degrees))])[turn]
+            scores, rows, turn = self._rank_turned(vectors, turns.penalty_table(self._category_names()))
+            rolls = np.array([turns.roll_deg(t) for t in range(len(turns.all_degrees))])[turn]
             if pooling is not None and pooling.active and allowed is None:
                 return self._pooled_hits(scores, rows, k, views_per_model, pooling, rolls)
             return self._group(scores, rows, allowed, k, views_per_model, rolls)[0]
+
+    # --- category turns ---------------------------------------------------------------------
+    @property
+    def category_turns(self) -> dict[str, tuple[int, ...]]:
+        """Quarter turns each listed category's views are also searched at (unpenalised): how
+        people draw models the database stores on their side (services.retrieval.turn_calibration)."""
+        with self._lock:
+            return dict(self._category_turns)
+
+    def set_category_turns(self, turns: dict) -> None:
+        """Replace the category turns (saved with the index); every category must be in the index."""
+        checked = dict(QueryTurns((0,), 0.0, tuple(dict(turns).items())).by_category)
+        with self._lock:
+            unknown = sorted(set(checked) - set(self._categories))
+            if unknown:
+                raise ValueError(f"category turns name categories the index does not hold: {', '.join(unknown)}")
+            self._category_turns = checked
+
+    def turns_for(self, turns: QueryTurns | None) -> QueryTurns:
+        """The query turns a search uses: the caller's (or none) with the index's category turns."""
+        return (turns or QueryTurns((0,))).with_categories(self.category_turns)
+
+    def _category_names(self) -> list[str]:
+        """Category names in the order of their codes."""
+        return sorted(self._categories, key=self._categories.get)
 
     def search_vector(self, vector: np.ndarray, k: int = 10, category: str | None = None,
                       views_per_model: int = 1, pooling: ClassPooling | None = None) -> list[Hit]:
@@ -279,13 +313,15 @@ class SketchIndex:
                 rows_wanted = min(total, rows_wanted * 4)
 
     def _rank_turned(self, vectors: np.ndarray, penalties: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every row scored by its best turn (cosine - penalty), best first: scores, rows, turns."""
+        """Every row scored by its best turn (cosine - penalty), best first: scores, rows, turns.
+        penalties: (turns, categories by code); inf where a category is not searched at a turn."""
         total = self.backend.ntotal
         scores, rows = self.backend.search(vectors, total)
+        row_category = self._model_category[self._views["model"]]
         dense = np.full((len(vectors), total), -np.inf)
         for t in range(len(vectors)):
             keep = rows[t] >= 0
-            dense[t, rows[t][keep]] = scores[t][keep] - penalties[t]
+            dense[t, rows[t][keep]] = scores[t][keep] - penalties[t][row_category[rows[t][keep]]]
         turn = dense.argmax(axis=0)
         best = dense[turn, np.arange(total)]
         order = np.argsort(-best, kind="stable")
@@ -400,6 +436,7 @@ class SketchIndex:
             "models": self.model_count,
             "views": self.view_count,
             "categories": self.categories,
+            "category_turns": {c: list(d) for c, d in self._category_turns.items()},
             "created": self.created,
             "updated": _now(),
             "files": files,
@@ -457,6 +494,10 @@ class SketchIndex:
             self._categories.setdefault(m.category, len(self._categories))
         self._model_category = np.array([self._categories[m.category] for m in models], dtype=np.int32)
         self._views = views
+        try:
+            self.set_category_turns(manifest.get("category_turns", {}))
+        except ValueError as exc:
+            raise IndexIntegrityError(f"{directory / MANIFEST}: {exc}") from None
 
 
 def read_manifest(directory: Path) -> dict:

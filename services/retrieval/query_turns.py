@@ -6,43 +6,79 @@ model shows it upright, the way people draw. Searching the sketch turned by 90 a
 (exact quarter turns, np.rot90) finds them; a turned match scores its cosine minus `penalty`, so an
 upright match wins a near tie (people draw upright). The hit says which turn matched (its roll), so
 ICP starts from the database camera turned the same way. BENCHMARKS.md has what it changed.
+
+Turned for every category, the sketch also finds wrong models that happen to match it turned, so
+`degrees` is off by default. `by_category` turns a category's views only, unpenalised: these are
+measured from people's sketches of that category (services.retrieval.turn_calibration) and kept
+with the index, so a whole category stored on its side is found without the others paying for it.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+
+def quarter_turns(degrees: Sequence, what: str = "query turns") -> tuple[int, ...]:
+    """degrees as distinct ints among 0, 90, 180, 270 (ValueError naming `what` otherwise)."""
+    out = tuple(int(d) for d in degrees)
+    if any(d != float(x) for d, x in zip(out, degrees, strict=True)) \
+            or any(d % 90 or not 0 <= d < 360 for d in out) or len(set(out)) != len(out):
+        raise ValueError(f"{what} must be distinct quarter turns (0, 90, 180, 270), got {tuple(degrees)}")
+    return out
 
 
 @dataclass(frozen=True)
 class QueryTurns:
     degrees: tuple = (0, 90, 270)  # counter-clockwise quarter turns of the sketch; () or (0,): off
     penalty: float = 0.03  # subtracted from a turned match's cosine
+    by_category: tuple = ()  # ((category, (degrees, ...)), ...): turns for that category's views only
 
     def __post_init__(self):
-        degrees = tuple(int(d) for d in self.degrees)
-        if any(d != float(x) for d, x in zip(degrees, self.degrees, strict=True)) \
-                or any(d % 90 or not 0 <= d < 360 for d in degrees) or len(set(degrees)) != len(degrees):
-            raise ValueError(f"query turns must be distinct quarter turns (0, 90, 180, 270), got {self.degrees}")
+        degrees = quarter_turns(self.degrees)
         if degrees and degrees[0] != 0:
             raise ValueError(f"query turns must start with 0 (the sketch as drawn), got {self.degrees}")
         if not 0.0 <= self.penalty <= 1.0:
             raise ValueError(f"query turn penalty must be in [0, 1], got {self.penalty}")
         object.__setattr__(self, "degrees", degrees or (0,))
+        by_category = tuple(sorted((str(c), tuple(sorted(quarter_turns(d, f"category {c!r}'s turns"))))
+                                   for c, d in dict(self.by_category).items()))
+        object.__setattr__(self, "by_category", tuple((c, d) for c, d in by_category if set(d) - {0}))
+
+    def with_categories(self, turns: Mapping[str, Sequence[int]]) -> QueryTurns:
+        """These turns with `turns` as the per-category ones (replacing any)."""
+        return QueryTurns(self.degrees, self.penalty, tuple(turns.items()))
+
+    @property
+    def all_degrees(self) -> tuple[int, ...]:
+        """Every turn some category is searched at, the sketch as drawn (0) first."""
+        extra = {d for _, ds in self.by_category for d in ds} | set(self.degrees)
+        return (0, *sorted(extra - {0}))
 
     @property
     def active(self) -> bool:
-        return len(self.degrees) > 1
+        return len(self.all_degrees) > 1
 
     def turned(self, sketch: np.ndarray) -> list[np.ndarray]:
-        """The sketch turned by each of the degrees, in order."""
-        return [np.ascontiguousarray(np.rot90(sketch, d // 90)) for d in self.degrees]
+        """The sketch turned by each of all_degrees, in order."""
+        return [np.ascontiguousarray(np.rot90(sketch, d // 90)) for d in self.all_degrees]
 
-    def penalties(self) -> np.ndarray:
-        """(T,) what each turn's cosine loses: 0 for the sketch as drawn."""
-        return np.array([0.0 if d == 0 else self.penalty for d in self.degrees])
+    def penalty_of(self, category: str, degree: int) -> float:
+        """What a match of the sketch turned by `degree` with `category`'s views loses; inf: not searched."""
+        if degree == 0 or degree in dict(self.by_category).get(category, ()):
+            return 0.0
+        return self.penalty if degree in self.degrees else np.inf
+
+    def penalty_table(self, categories: Sequence[str]) -> np.ndarray:
+        """(T, C): penalty_of for each of all_degrees and each category, in the order given."""
+        return np.array([[self.penalty_of(c, d) for c in categories] for d in self.all_degrees])
 
     def roll_deg(self, turn: int) -> float:
-        """The hit's roll when the sketch turned by degrees[turn] matched: the matched view turned
+        """The hit's roll when the sketch turned by all_degrees[turn] matched: the matched view turned
         counter-clockwise by this many degrees on screen looks like the sketch."""
-        return float((360 - self.degrees[turn]) % 360)
+        return float((360 - self.all_degrees[turn]) % 360)
+
+    def penalty_for_roll(self, category: str, roll_deg: float) -> float:
+        """penalty_of for the turn a hit's roll came from."""
+        return self.penalty_of(category, int(round(360 - roll_deg)) % 360)

@@ -102,7 +102,9 @@ class RetrievalServicer(retrieval_pb2_grpc.RetrievalServicer):
         return entry.id
 
     def GetIndexInfo(self, request, context):
-        return retrieval_pb2.IndexInfo(**self.index.info())
+        info = self.index.info()
+        turns = [retrieval_pb2.CategoryTurns(category=c, degrees=d) for c, d in info.pop("category_turns").items()]
+        return retrieval_pb2.IndexInfo(**info, category_turns=turns)
 
     def close(self) -> None:
         self._channel.close()

@@ -75,28 +75,30 @@ def search(index: SketchIndex, sketch: np.ndarray, k: int, category: str | None,
         return index.search(sketch, k, category, pooling=pooling, turns=turns)
     # The first category's best models are looked for among a few more hits than k.
     wanted = max(k, 3 * refinement.top)
+    turns = index.turns_for(turns)
     query = index.descriptor.compute(sketch)  # once: the search (unturned) and the refinement share it
-    if turns is not None and turns.active:
-        hits = index.search(sketch, wanted, category, pooling=pooling, turns=turns)
+    if turns.active:
+        vectors = [query] + [index.descriptor.compute(t) for t in turns.turned(sketch)[1:]]
+        hits = index.search_turned(np.stack(vectors).astype(np.float32), turns, wanted, category, pooling=pooling)
     else:
         hits = index.search_vector(query, wanted, category, pooling=pooling)
     weight = pooling.weight if pooling is not None and pooling.active and not category else 0.0
-    penalty = turns.penalty if turns is not None and turns.active else 0.0
     try:
-        return refine(index, query, hits, refinement, drawer, weight, penalty)[:k]
+        return refine(index, query, hits, refinement, drawer, weight, turns)[:k]
     except DrawingUnavailable as exc:
         log.warning("view refinement skipped: %s", exc)
         return hits[:k]
 
 
 def refine(index: SketchIndex, query: np.ndarray, hits: Sequence[Hit], refinement: ViewRefinement,
-           drawer: ViewDrawer, pool_weight: float = 0.0, turn_penalty: float = 0.0) -> list[Hit]:
+           drawer: ViewDrawer, pool_weight: float = 0.0, turns: QueryTurns | None = None) -> list[Hit]:
     """hits: one per model, best first (index.search); query: the sketch's descriptor vector.
 
     The first `top` hits of the first hit's category are refined: a drawn view's cosine replaces
     the model's own score when higher, and the hit's direction becomes that view's; with class
     pooling the hit's blended score moves by (1 - pool_weight) times as much (its category's part
-    stays). A turned hit (roll) is drawn turned and pays turn_penalty, as its search match did."""
+    stays). A turned hit (roll) is drawn turned and pays its turn's penalty (turns), as its search
+    match did."""
     if not hits:
         return []
     chosen = [i for i, h in enumerate(hits) if h.category == hits[0].category][:refinement.top]
@@ -106,7 +108,8 @@ def refine(index: SketchIndex, query: np.ndarray, hits: Sequence[Hit], refinemen
                        for h, dirs in zip(top, plans, strict=True)])
     refined = []
     for hit, dirs, images in zip(top, plans, drawings, strict=True):
-        cosines = _cosines(index.descriptor, images, query) - (turn_penalty if hit.roll_deg else 0.0)
+        penalty = turns.penalty_for_roll(hit.category, hit.roll_deg) if turns is not None and hit.roll_deg else 0.0
+        cosines = _cosines(index.descriptor, images, query) - penalty
         i = int(np.argmax(cosines))
         own = hit.score if hit.view_score is None else hit.view_score
         if cosines[i] > own:

@@ -161,6 +161,38 @@ def test_search_with_render_down_answers_unrefined(index_dir, models_dir, channe
     assert "view refinement skipped" in caplog.text and "UNAVAILABLE" in caplog.text
 
 
+def test_category_turns_are_served_and_refined_turned(index_dir, models_dir, render_address, tmp_path, channel_to):
+    """An index calibrated to search Chair's views turned: GetIndexInfo says so, a chair drawn turned is
+    found with its roll, refined through the render service as in-process."""
+    from services.retrieval import view_refinement
+    from services.retrieval.index import SketchIndex
+    from services.retrieval.view_drawers import LocalDrawer
+
+    live = tmp_path / "live"
+    shutil.copytree(index_dir, live)
+    index = SketchIndex.load(live)
+    index.set_category_turns({"Chair": (270,)})
+    index.save(live)
+    renderer = PyrenderRenderer()
+    mesh, _ = normalize_mesh(formats.load_mesh(sorted(models_dir.glob("Chair/*.off"))[0]))
+    sketch = draw(renderer, mesh, Camera.from_direction([0.6, 0.3, 0.7]).rolled(90))  # turned on screen
+    renderer.close()
+    drawer = LocalDrawer(index)
+    local = view_refinement.search(index, sketch, 5, None, RetrievalConfig().pooling, None,
+                                   RetrievalConfig().refinement, drawer)
+    drawer.close()
+    config = load_config(port=0, index_dir=live, model_dir=models_dir, render_address=render_address)
+    with running(RetrievalService(config)) as address:
+        stub = retrieval_pb2_grpc.RetrievalStub(channel_to(address))
+        info = stub.GetIndexInfo(retrieval_pb2.GetIndexInfoRequest(), timeout=5)
+        assert [(t.category, list(t.degrees)) for t in info.category_turns] == [("Chair", [270])]
+        resp = stub.Search(retrieval_pb2.SearchRequest(sketch=_png(sketch), k=5), timeout=30)
+    assert resp.hits[0].category == "Chair" and resp.hits[0].roll_deg == 90.0
+    assert all(h.roll_deg == 0.0 for h in resp.hits if h.category != "Chair")
+    assert [h.model_id for h in resp.hits] == [h.model_id for h in local]
+    np.testing.assert_allclose([h.score for h in resp.hits], [h.score for h in local], atol=5e-3)
+
+
 def test_status_codes(stub):
     ok = np.full((64, 64), 255, np.uint8)
     ok[10:50, 30:33] = 0

@@ -36,7 +36,7 @@ def test_turns_and_rolls():
     out = turns.turned(img)
     assert [o.shape for o in out] == [(3, 4), (4, 3), (3, 4), (4, 3)]
     assert np.array_equal(out[1], np.rot90(img)) and np.array_equal(out[3], np.rot90(img, 3))
-    assert list(turns.penalties()) == [0.0, 0.05, 0.05, 0.05]
+    assert list(turns.penalty_table(["Any"])[:, 0]) == [0.0, 0.05, 0.05, 0.05]
     # The sketch turned by 90 matched the view: the sketch is the view turned by 270.
     assert [turns.roll_deg(t) for t in range(4)] == [0.0, 270.0, 180.0, 90.0]
 

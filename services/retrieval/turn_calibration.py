@@ -1,0 +1,116 @@
+"""Category turns measured from people's sketches: which categories the database stores on their side.
+
+Meshes come in arbitrary poses, and a database view is rendered with the camera's up along the
+file's +Y. When a whole category lies on its side (PSB's ants stand on their tails), no view shows
+it the way people draw it, and its sketches find other categories. Turning every sketch for every
+category finds them but costs the rest (BENCHMARKS.md, query turns); turning one category's views
+costs only what that category's turned views take from others. Which category and which turn is
+measured here, from labelled sketches of the index's categories: greedily, the (category, quarter
+turn) that puts the right category first for the most more sketches is added, while it gains at
+least `min_gain` sketches (ties: the larger gain in average precision). The result is kept with the
+index (SketchIndex.set_category_turns), so it is data of the database, not code: a new category
+is calibrated with a few sketches of it.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .class_pooling import ClassPooling
+from .index import SketchIndex
+from .query_turns import QueryTurns, quarter_turns
+
+
+@dataclass
+class TurnCalibration:
+    turns: dict[str, tuple[int, ...]]  # the category turns chosen
+    sketches: int  # sketches used (of the index's categories, with strokes)
+    right_before: int  # sketches whose first hit is their category, without category turns
+    right_after: int  # and with the chosen ones
+    steps: list[dict] = field(default_factory=list)  # each choice: category, degrees, gain, ap_gain
+    ignored: dict[str, int] = field(default_factory=dict)  # sketches left out, by why
+
+    def to_json(self) -> dict:
+        return {"turns": {c: list(d) for c, d in self.turns.items()}, "sketches": self.sketches,
+                "right_before": self.right_before, "right_after": self.right_after, "steps": self.steps,
+                "ignored": self.ignored}
+
+
+def _average_precision(ranked_categories: Sequence[str], category: str) -> float:
+    relevant = np.asarray(ranked_categories) == category
+    if not relevant.any():
+        return 0.0
+    precision = np.cumsum(relevant) / np.arange(1, len(relevant) + 1)
+    return float(precision[relevant].mean())
+
+
+class _Scorer:
+    """Each sketch's turned vectors, computed once; ranks them under any category turns."""
+
+    def __init__(self, index: SketchIndex, sketches: Sequence[tuple[np.ndarray, str]], degrees: tuple[int, ...],
+                 pooling: ClassPooling | None):
+        self.index, self.pooling, self.degrees = index, pooling, degrees
+        self.vectors, self.labels, self.ignored = [], [], {}
+        known = set(index.categories)
+        for image, category in sketches:
+            if category not in known:
+                self.ignored["category not in the index"] = self.ignored.get("category not in the index", 0) + 1
+                continue
+            turned = QueryTurns(degrees, 0.0).turned(image)
+            try:
+                self.vectors.append(index.descriptor.compute_many(turned).astype(np.float32))
+            except ValueError:  # no strokes
+                self.ignored["no strokes"] = self.ignored.get("no strokes", 0) + 1
+                continue
+            self.labels.append(category)
+
+    def score(self, by_category: dict[str, tuple[int, ...]]) -> tuple[np.ndarray, np.ndarray]:
+        """Per sketch: whether its first hit is its category, and its average precision."""
+        turns = QueryTurns((0,), 0.0, tuple(by_category.items()))
+        columns = [self.degrees.index(d) for d in turns.all_degrees]
+        right, ap = [], []
+        for vectors, label in zip(self.vectors, self.labels, strict=True):
+            hits = self.index.search_turned(vectors[columns], turns, self.index.model_count, pooling=self.pooling)
+            ranked = [h.category for h in hits]
+            right.append(bool(ranked) and ranked[0] == label)
+            ap.append(_average_precision(ranked, label))
+        return np.asarray(right), np.asarray(ap)
+
+
+def calibrate_turns(index: SketchIndex, sketches: Sequence[tuple[np.ndarray, str]],
+                    candidates: Sequence[int] = (90, 180, 270), min_gain: int = 2,
+                    pooling: ClassPooling | None = None) -> TurnCalibration:
+    """The category turns that `sketches` ((image, category) pairs) say the index needs (see the module).
+
+    pooling: the class pooling searches use (the retrieval service's). The index is not changed."""
+    candidates = quarter_turns(candidates, "calibration candidates")
+    if 0 in candidates or not candidates:
+        raise ValueError(f"calibration candidates must be turns other than 0, got {candidates}")
+    if not isinstance(min_gain, (int, np.integer)) or min_gain < 1:
+        raise ValueError(f"min_gain must be a positive number of sketches, got {min_gain!r}")
+    scorer = _Scorer(index, sketches, (0, *sorted(candidates)), pooling)
+    if not scorer.labels:
+        raise ValueError("no sketch of a category the index holds (with strokes) to calibrate with")
+    labels = np.asarray(scorer.labels)
+    chosen: dict[str, tuple[int, ...]] = {}
+    right, ap = scorer.score(chosen)
+    before, steps = int(right.sum()), []
+    while True:
+        best = None
+        for category in sorted(set(scorer.labels) - set(chosen)):
+            if (~right[labels == category]).sum() < min_gain:
+                continue  # too few of its sketches are wrong for a turn to gain enough
+            for degree in candidates:
+                r, a = scorer.score({**chosen, category: (degree,)})
+                key = (int(r.sum() - right.sum()), float(a.sum() - ap.sum()))
+                if key[0] >= min_gain and (best is None or key > best[0]):
+                    best = (key, category, degree, r, a)
+        if best is None:
+            break
+        (gain, ap_gain), category, degree, right, ap = best
+        chosen[category] = (degree,)
+        steps.append({"category": category, "degrees": [degree], "gain": gain,
+                      "ap_gain": round(ap_gain / len(labels), 4)})
+    return TurnCalibration(chosen, len(labels), before, int(right.sum()), steps, scorer.ignored)
