@@ -37,6 +37,7 @@ from bench.queries import (
     DEFAULT_QUICKDRAW,
     LINE_WIDTHS,
     Query,
+    fold_of,
     quickdraw_queries,
     synthetic_queries,
 )
@@ -203,20 +204,18 @@ def parse_category_turns(spec: str | None):
 
 
 def cross_validated_turns(index, queries: Sequence[Query], folds: int = 2, pooling=None):
-    """Category turns for each query calibrated on the other folds' queries only (a query's fold:
-    its numeric key modulo folds), as (query -> turns, each fold's calibration JSON)."""
+    """Category turns for each query calibrated on the other folds' queries only (bench.queries.fold_of),
+    as (query -> turns, each fold's calibration JSON)."""
     from services.retrieval.turn_calibration import calibrate_turns
-
-    def fold_of(q):
-        return int(q.key_id) % folds if q.key_id.isdigit() else sum(map(ord, q.key_id)) % folds
 
     per_fold, described = [], []
     for f in range(folds):
-        calibration = calibrate_turns(index, [(q.image, q.psb_class) for q in queries if fold_of(q) != f],
+        calibration = calibrate_turns(index, [(q.image, q.psb_class) for q in queries if fold_of(q.key_id, folds) != f],
                                       pooling=pooling)
         per_fold.append(calibration.turns)
-        described.append({"fold": f, "queries": sum(fold_of(q) == f for q in queries), **calibration.to_json()})
-    return (lambda q: per_fold[fold_of(q)]), described
+        described.append({"fold": f, "queries": sum(fold_of(q.key_id, folds) == f for q in queries),
+                          **calibration.to_json()})
+    return (lambda q: per_fold[fold_of(q.key_id, folds)]), described
 
 
 def run(index_dir: Path | str, query_set: str, models_dir: Path | str = DEFAULT_MODELS,

@@ -198,6 +198,11 @@ def read_quickdraw(data_dir: Path | str = DEFAULT_QUICKDRAW) -> Iterator[dict]:
                     yield json.loads(line)
 
 
+def fold_of(key_id: str, folds: int) -> int:
+    """The cross-validation fold of a query: its numeric key (Quick, Draw!'s key_id) modulo folds."""
+    return int(key_id) % folds if key_id.isdigit() else sum(map(ord, key_id)) % folds
+
+
 def quickdraw_queries(data_dir: Path | str = DEFAULT_QUICKDRAW, width: int = 3, margin: int = 10,
                       scale_to: float | None = None, classes: Sequence[str] | None = None) -> list[Query]:
     """Every drawing as a Query (image, psb_class, word, key_id), optionally of some classes only."""

@@ -148,3 +148,18 @@ def test_cli_calibrates_and_writes_the_index(lying, tmp_path, capsys):
     assert SketchIndex.load(tmp_path / "idx").category_turns == {"Lying": (90,)}
     with pytest.raises(SystemExit, match=r"no <Category>/\*\.png"):
         cli_main(["index", "calibrate-turns", "--index", str(tmp_path / "idx"), "--sketches", str(tmp_path / "idx")])
+
+
+def test_quickdraw_doodles_export_by_category_and_fold(tmp_path):
+    from bench.export_sketches import main as export_main
+    from bench.queries import DEFAULT_QUICKDRAW, fold_of, read_quickdraw
+
+    if not DEFAULT_QUICKDRAW.is_dir():
+        pytest.skip("quickdraw_dev is not on this machine")
+    drawings = list(read_quickdraw(DEFAULT_QUICKDRAW))
+    assert export_main(["--out", str(tmp_path / "all")]) == 0
+    assert len(list((tmp_path / "all").glob("*/*.png"))) == len(drawings)
+    assert export_main(["--out", str(tmp_path / "half"), "--exclude-fold", "0"]) == 0
+    kept = list((tmp_path / "half").glob("*/*.png"))
+    assert len(kept) == sum(fold_of(str(d["key_id"]), 2) == 1 for d in drawings)
+    assert all(fold_of(p.stem.rsplit("_", 1)[1], 2) == 1 for p in kept)
