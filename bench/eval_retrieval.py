@@ -37,8 +37,8 @@ from bench.queries import (
     DEFAULT_QUICKDRAW,
     LINE_WIDTHS,
     Query,
-    fold_of,
     quickdraw_queries,
+    stratified_folds,
     synthetic_queries,
 )
 from bench.report import machine, save_results
@@ -204,18 +204,18 @@ def parse_category_turns(spec: str | None):
 
 
 def cross_validated_turns(index, queries: Sequence[Query], folds: int = 2, pooling=None):
-    """Category turns for each query calibrated on the other folds' queries only (bench.queries.fold_of),
-    as (query -> turns, each fold's calibration JSON)."""
+    """Category turns for each query calibrated on the other folds' queries only
+    (bench.queries.stratified_folds), as (query -> turns, each fold's calibration JSON)."""
     from services.retrieval.turn_calibration import calibrate_turns
 
+    fold = stratified_folds(queries, folds)
     per_fold, described = [], []
     for f in range(folds):
-        calibration = calibrate_turns(index, [(q.image, q.psb_class) for q in queries if fold_of(q.key_id, folds) != f],
+        calibration = calibrate_turns(index, [(q.image, q.psb_class) for q in queries if fold[q.key_id] != f],
                                       pooling=pooling)
         per_fold.append(calibration.turns)
-        described.append({"fold": f, "queries": sum(fold_of(q.key_id, folds) == f for q in queries),
-                          **calibration.to_json()})
-    return (lambda q: per_fold[fold_of(q.key_id, folds)]), described
+        described.append({"fold": f, "queries": sum(fold[q.key_id] == f for q in queries), **calibration.to_json()})
+    return (lambda q: per_fold[fold[q.key_id]]), described
 
 
 def run(index_dir: Path | str, query_set: str, models_dir: Path | str = DEFAULT_MODELS,

@@ -4,7 +4,7 @@
 
 Each drawing becomes DIR/<psb_class>/<word>_<key>.png, rasterised as the evaluation rasterises it
 (bench.queries.quickdraw_queries). --exclude-fold leaves out the drawings of fold F
-(bench.queries.fold_of), so a calibration can be kept apart from the sketches it is measured on.
+(bench.queries.stratified_folds), so a calibration can be kept apart from the sketches it is measured on.
 """
 from __future__ import annotations
 
@@ -13,13 +13,15 @@ from pathlib import Path
 
 import cv2
 
-from bench.queries import DEFAULT_QUICKDRAW, fold_of, quickdraw_queries
+from bench.queries import DEFAULT_QUICKDRAW, quickdraw_queries, stratified_folds
 
 
 def export(quickdraw: Path, out: Path, exclude_fold: int | None = None, folds: int = 2) -> int:
     written = 0
-    for q in quickdraw_queries(quickdraw):
-        if exclude_fold is not None and fold_of(q.key_id, folds) == exclude_fold:
+    queries = quickdraw_queries(quickdraw)
+    fold = stratified_folds(queries, folds)
+    for q in queries:
+        if exclude_fold is not None and fold[q.key_id] == exclude_fold:
             continue
         (out / q.psb_class).mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(out / q.psb_class / f"{q.word.replace(' ', '-')}_{q.key_id}.png"), q.image)

@@ -198,9 +198,17 @@ def read_quickdraw(data_dir: Path | str = DEFAULT_QUICKDRAW) -> Iterator[dict]:
                     yield json.loads(line)
 
 
-def fold_of(key_id: str, folds: int) -> int:
-    """The cross-validation fold of a query: its numeric key (Quick, Draw!'s key_id) modulo folds."""
-    return int(key_id) % folds if key_id.isdigit() else sum(map(ord, key_id)) % folds
+def stratified_folds(queries: Sequence[Query], folds: int) -> dict[str, int]:
+    """Each query's cross-validation fold (by key_id): within each class, in the order of a hash of
+    the keys, the queries are dealt out in turn, so every fold holds its share of every class."""
+    out = {}
+    by_class: dict[str, list[str]] = {}
+    for q in queries:
+        by_class.setdefault(q.psb_class, []).append(q.key_id)
+    for keys in by_class.values():
+        for i, key in enumerate(sorted(keys, key=lambda k: (zlib.crc32(k.encode()), k))):
+            out[key] = i % folds
+    return out
 
 
 def quickdraw_queries(data_dir: Path | str = DEFAULT_QUICKDRAW, width: int = 3, margin: int = 10,

@@ -60,7 +60,8 @@ class _Scorer:
                 continue
             turned = QueryTurns(degrees, 0.0).turned(image)
             try:
-                self.vectors.append(index.descriptor.compute_many(turned).astype(np.float32))
+                # One by one: a turned sketch that is not square has another shape than the others.
+                self.vectors.append(np.stack([index.descriptor.compute(t) for t in turned]).astype(np.float32))
             except ValueError:  # no strokes
                 self.ignored["no strokes"] = self.ignored.get("no strokes", 0) + 1
                 continue

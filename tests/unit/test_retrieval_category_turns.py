@@ -37,6 +37,7 @@ def lying():
 def _sketches():
     """People's sketches: the triangles drawn upright, stars and squares as stored."""
     upright = [(draw("triangle", aspect=a, angle_deg=r), "Lying") for a in (1.0, 0.9, 0.8) for r in (0.0, 4.0)]
+    upright[-1] = (upright[-1][0][:, 20:-30], "Lying")  # sketches come in any shape
     return upright + [(v, "Round") for v in views_of("star")] + [(v, "Angular") for v in views_of("square")]
 
 
@@ -123,7 +124,7 @@ def test_cross_validation_calibrates_each_fold_on_the_other(lying):
     queries = [Query(image, category, str(i), "w") for i, (image, category) in enumerate(_sketches() * 2)]
     turns_of, folds = cross_validated_turns(lying, queries, folds=2)
     assert [f["fold"] for f in folds] == [0, 1] and all(f["turns"] == {"Lying": [90]} for f in folds)
-    assert sum(f["queries"] for f in folds) == len(queries) and folds[0]["sketches"] == len(queries) // 2
+    assert [f["queries"] for f in folds] == [14, 14] and folds[0]["sketches"] == 14  # calibrated on the other 14
     assert turns_of(queries[0]) == {"Lying": (90,)}
     assert parse_category_turns("Ant:90,Bird:90+270") == {"Ant": (90,), "Bird": (90, 270)}
     assert parse_category_turns("cv") == "cv" and parse_category_turns("none") == "none"
@@ -152,14 +153,18 @@ def test_cli_calibrates_and_writes_the_index(lying, tmp_path, capsys):
 
 def test_quickdraw_doodles_export_by_category_and_fold(tmp_path):
     from bench.export_sketches import main as export_main
-    from bench.queries import DEFAULT_QUICKDRAW, fold_of, read_quickdraw
+    from bench.queries import DEFAULT_QUICKDRAW, quickdraw_queries, stratified_folds
 
     if not DEFAULT_QUICKDRAW.is_dir():
         pytest.skip("quickdraw_dev is not on this machine")
-    drawings = list(read_quickdraw(DEFAULT_QUICKDRAW))
+    queries = quickdraw_queries(DEFAULT_QUICKDRAW)
+    fold = stratified_folds(queries, 2)
+    for category in {q.psb_class for q in queries}:  # every class split evenly
+        sizes = [sum(fold[q.key_id] == f for q in queries if q.psb_class == category) for f in (0, 1)]
+        assert abs(sizes[0] - sizes[1]) <= 1
     assert export_main(["--out", str(tmp_path / "all")]) == 0
-    assert len(list((tmp_path / "all").glob("*/*.png"))) == len(drawings)
+    assert len(list((tmp_path / "all").glob("*/*.png"))) == len(queries)
     assert export_main(["--out", str(tmp_path / "half"), "--exclude-fold", "0"]) == 0
     kept = list((tmp_path / "half").glob("*/*.png"))
-    assert len(kept) == sum(fold_of(str(d["key_id"]), 2) == 1 for d in drawings)
-    assert all(fold_of(p.stem.rsplit("_", 1)[1], 2) == 1 for p in kept)
+    assert len(kept) == sum(f == 1 for f in fold.values())
+    assert all(fold[p.stem.rsplit("_", 1)[1]] == 1 for p in kept)
