@@ -312,6 +312,19 @@ class SketchIndex:
                     return hits
                 rows_wanted = min(total, rows_wanted * 4)
 
+    def model_scores(self, vectors: np.ndarray) -> np.ndarray:
+        """(V, M): each vector's best cosine over each model's views, the models in catalogue order."""
+        q = np.asarray(vectors, dtype=np.float32).reshape(-1, self.descriptor.dim)
+        with self._lock:
+            out = np.full((len(q), len(self._models)), -np.inf)
+            if self.backend.ntotal == 0:
+                return out
+            scores, rows = self.backend.search(q, self.backend.ntotal)
+            for v in range(len(q)):
+                keep = rows[v] >= 0
+                np.maximum.at(out[v], self._views["model"][rows[v][keep]], scores[v][keep])
+            return out
+
     def _rank_turned(self, vectors: np.ndarray, penalties: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every row scored by its best turn (cosine - penalty), best first: scores, rows, turns.
         penalties: (turns, categories by code); inf where a category is not searched at a turn."""

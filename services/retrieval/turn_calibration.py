@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .class_pooling import ClassPooling
+from .class_pooling import ClassPooling, pooled_scores
 from .index import SketchIndex
 from .query_turns import QueryTurns, quarter_turns
 
@@ -47,35 +47,39 @@ def _average_precision(ranked_categories: Sequence[str], category: str) -> float
 
 
 class _Scorer:
-    """Each sketch's turned vectors, computed once; ranks them under any category turns."""
+    """Each sketch's best cosine with each model at each turn, computed once; ranks the models under
+    any category turns as search does (a model scores its best allowed turn, then class pooling)."""
 
     def __init__(self, index: SketchIndex, sketches: Sequence[tuple[np.ndarray, str]], degrees: tuple[int, ...],
                  pooling: ClassPooling | None):
-        self.index, self.pooling, self.degrees = index, pooling, degrees
-        self.vectors, self.labels, self.ignored = [], [], {}
+        self.pooling, self.degrees = pooling, degrees
+        self.categories = np.array([m.category for m in index.models])
+        self.codes = np.unique(self.categories, return_inverse=True)[1]
+        self.scores, self.labels, self.ignored = [], [], {}
         known = set(index.categories)
         for image, category in sketches:
-            if category not in known:
-                self.ignored["category not in the index"] = self.ignored.get("category not in the index", 0) + 1
+            why = None if category in known else "category not in the index"
+            if why is None:
+                try:  # one by one: a turned sketch that is not square has another shape than the others
+                    vectors = np.stack([index.descriptor.compute(t) for t in QueryTurns(degrees, 0.0).turned(image)])
+                except ValueError:
+                    why = "no strokes"
+            if why is not None:
+                self.ignored[why] = self.ignored.get(why, 0) + 1
                 continue
-            turned = QueryTurns(degrees, 0.0).turned(image)
-            try:
-                # One by one: a turned sketch that is not square has another shape than the others.
-                self.vectors.append(np.stack([index.descriptor.compute(t) for t in turned]).astype(np.float32))
-            except ValueError:  # no strokes
-                self.ignored["no strokes"] = self.ignored.get("no strokes", 0) + 1
-                continue
+            self.scores.append(index.model_scores(vectors.astype(np.float32)))  # (turns, models)
             self.labels.append(category)
 
     def score(self, by_category: dict[str, tuple[int, ...]]) -> tuple[np.ndarray, np.ndarray]:
         """Per sketch: whether its first hit is its category, and its average precision."""
-        turns = QueryTurns((0,), 0.0, tuple(by_category.items()))
-        columns = [self.degrees.index(d) for d in turns.all_degrees]
+        allowed = np.array([[d == 0 or d in by_category.get(c, ()) for c in self.categories] for d in self.degrees])
         right, ap = [], []
-        for vectors, label in zip(self.vectors, self.labels, strict=True):
-            hits = self.index.search_turned(vectors[columns], turns, self.index.model_count, pooling=self.pooling)
-            ranked = [h.category for h in hits]
-            right.append(bool(ranked) and ranked[0] == label)
+        for scores, label in zip(self.scores, self.labels, strict=True):
+            best = np.where(allowed, scores, -np.inf).max(axis=0)
+            if self.pooling is not None and self.pooling.active:
+                best = pooled_scores(best, self.codes, self.pooling)
+            ranked = self.categories[np.argsort(-best, kind="stable")]
+            right.append(ranked[0] == label)
             ap.append(_average_precision(ranked, label))
         return np.asarray(right), np.asarray(ap)
 

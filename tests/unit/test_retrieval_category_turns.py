@@ -168,3 +168,23 @@ def test_quickdraw_doodles_export_by_category_and_fold(tmp_path):
     kept = list((tmp_path / "half").glob("*/*.png"))
     assert len(kept) == sum(f == 1 for f in fold.values())
     assert all(fold[p.stem.rsplit("_", 1)[1]] == 1 for p in kept)
+
+
+def test_calibration_ranks_as_search_does(lying):
+    from services.retrieval.class_pooling import ClassPooling
+    from services.retrieval.turn_calibration import _Scorer
+
+    pooling = ClassPooling(0.5, 2)
+    sketches = _sketches()
+    scorer = _Scorer(lying, sketches, (0, 90, 180, 270), pooling)
+    scores = lying.model_scores(lying.descriptor.compute(sketches[0][0]))
+    assert scores.shape == (1, 4) and scores[0, [m.model_id for m in lying.models].index("Angular/square")] == \
+        pytest.approx(lying.search(sketches[0][0], k=4, category="Angular")[0].score, abs=1e-6)
+    for turns in ({}, {"Lying": (90,)}, {"Round": (180,)}):
+        right, _ = scorer.score(turns)
+        lying.set_category_turns(turns)
+        try:
+            found = [lying.search(image, k=1, pooling=pooling)[0].category == c for image, c in sketches]
+        finally:
+            lying.set_category_turns({})
+        assert list(right) == found
