@@ -6,8 +6,10 @@ it the way people draw it, and its sketches find other categories. Turning every
 category finds them but costs the rest (BENCHMARKS.md, query turns); turning one category's views
 costs only what that category's turned views take from others. Which category and which turn is
 measured here, from labelled sketches of the index's categories: greedily, the (category, quarter
-turn) that puts the right category first for the most more sketches is added, while it gains at
-least `min_gain` sketches (ties: the larger gain in average precision). The result is kept with the
+turn) that most raises the share of sketches whose first hit is their category, averaged over the
+categories (each category's sketches weigh alike, so one with few sketches is not outvoted by one
+with many; ties: the larger gain in average precision), is added while that category itself gains
+at least `min_gain` sketches and no sketches are lost in total. The result is kept with the
 index (SketchIndex.set_category_turns), so it is data of the database, not code: a new category
 is calibrated with a few sketches of it.
 """
@@ -99,23 +101,30 @@ def calibrate_turns(index: SketchIndex, sketches: Sequence[tuple[np.ndarray, str
     if not scorer.labels:
         raise ValueError("no sketch of a category the index holds (with strokes) to calibrate with")
     labels = np.asarray(scorer.labels)
+    # A category's sketches weigh 1/its count: one with few sketches is not outvoted by one with many.
+    _, inverse, counts = np.unique(labels, return_inverse=True, return_counts=True)
+    weights = 1.0 / counts[inverse]
     chosen: dict[str, tuple[int, ...]] = {}
     right, ap = scorer.score(chosen)
     before, steps = int(right.sum()), []
     while True:
         best = None
         for category in sorted(set(scorer.labels) - set(chosen)):
-            if (~right[labels == category]).sum() < min_gain:
+            own = labels == category
+            if (~right[own]).sum() < min_gain:
                 continue  # too few of its sketches are wrong for a turn to gain enough
             for degree in candidates:
                 r, a = scorer.score({**chosen, category: (degree,)})
-                key = (int(r.sum() - right.sum()), float(a.sum() - ap.sum()))
-                if key[0] >= min_gain and (best is None or key > best[0]):
-                    best = (key, category, degree, r, a)
+                gain = int(r.sum() - right.sum())
+                class_gain = float(weights @ (r.astype(float) - right))
+                if int(r[own].sum() - right[own].sum()) >= min_gain and gain >= 0 and class_gain > 1e-9:
+                    key = (class_gain, float(a.sum() - ap.sum()))
+                    if best is None or key > best[0]:
+                        best = (key, category, degree, gain, r, a)
         if best is None:
             break
-        (gain, ap_gain), category, degree, right, ap = best
+        (class_gain, ap_gain), category, degree, gain, right, ap = best
         chosen[category] = (degree,)
         steps.append({"category": category, "degrees": [degree], "gain": gain,
-                      "ap_gain": round(ap_gain / len(labels), 4)})
+                      "class_gain": round(class_gain, 4), "ap_gain": round(ap_gain / len(labels), 4)})
     return TurnCalibration(chosen, len(labels), before, int(right.sum()), steps, scorer.ignored)
