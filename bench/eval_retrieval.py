@@ -65,7 +65,8 @@ def evaluate(index, queries: Iterable[Query], progress: bool = False, pooling=No
     not hold are skipped (counted); a query the descriptor cannot encode (no strokes) gets an
     empty ranking, so it scores 0. pooling, turns, refinement: the ClassPooling, QueryTurns and
     ViewRefinement the ranking uses (as the service does; refinement draws with a LocalDrawer).
-    category_turns: query -> the category turns to search it with (cross-validation); None: the index's."""
+    category_turns: query -> the category (turns, offsets) to search it with (cross-validation); None:
+    the index's."""
     from services.retrieval import view_refinement
     from services.retrieval.view_drawers import LocalDrawer
 
@@ -90,7 +91,7 @@ def evaluate(index, queries: Iterable[Query], progress: bool = False, pooling=No
         t0 = time.perf_counter()
         error = None
         if category_turns is not None:
-            index.set_category_turns(category_turns(q))
+            index.set_category_turns(*category_turns(q))
         try:
             hits = view_refinement.search(index, q.image, n_models, None, pooling, turns, refinement, drawer)
         except ValueError as exc:  # e.g. "sketch has no strokes"
@@ -185,13 +186,14 @@ def part_index(index, part: str):
     for pos, m in enumerate(index.models):
         rows = owners == pos
         out.add_encoded(m.model_id, m.category, m.source, vectors[rows], index._views["direction"][rows], m.faces)
-    out.set_category_turns(index.category_turns)
+    out.set_category_turns(index.category_turns, index.category_offsets)
     return out
 
 
 def parse_category_turns(spec: str | None):
-    """--category-turns: None or 'index' (the index's own), 'none', 'cv' (cross-validated, human
-    queries), or 'Ant:90,Bird:90+270' (category:degrees, + between a category's turns)."""
+    """--category-turns: None or 'index' (the index's own turns and offsets), 'none' (neither), 'cv'
+    (both cross-validated, human queries), or 'Ant:90,Bird:90+270' (category:degrees, + between a
+    category's turns; no offsets)."""
     if spec in (None, "index", "none", "cv"):
         return spec
     out = {}
@@ -204,16 +206,16 @@ def parse_category_turns(spec: str | None):
 
 
 def cross_validated_turns(index, queries: Sequence[Query], folds: int = 2, pooling=None):
-    """Category turns for each query calibrated on the other folds' queries only
-    (bench.queries.stratified_folds), as (query -> turns, each fold's calibration JSON)."""
-    from services.retrieval.turn_calibration import calibrate_turns
+    """Category turns and offsets for each query calibrated on the other folds' queries only
+    (bench.queries.stratified_folds), as (query -> (turns, offsets), each fold's calibration JSON)."""
+    from services.retrieval.category_calibration import calibrate_categories
 
     fold = stratified_folds(queries, folds)
     per_fold, described = [], []
     for f in range(folds):
-        calibration = calibrate_turns(index, [(q.image, q.psb_class) for q in queries if fold[q.key_id] != f],
+        calibration = calibrate_categories(index, [(q.image, q.psb_class) for q in queries if fold[q.key_id] != f],
                                       pooling=pooling)
-        per_fold.append(calibration.turns)
+        per_fold.append((calibration.turns, calibration.offsets))
         described.append({"fold": f, "queries": sum(fold[q.key_id] == f for q in queries), **calibration.to_json()})
     return (lambda q: per_fold[fold[q.key_id]]), described
 
@@ -264,6 +266,8 @@ def run(index_dir: Path | str, query_set: str, models_dir: Path | str = DEFAULT_
     result["query_turns"] = {"degrees": list(turns.degrees), "penalty": turns.penalty}
     result["category_turns"] = ({"cross_validated": calibration} if calibration is not None
                                 else {c: list(d) for c, d in index.category_turns.items()})
+    if calibration is None:
+        result["category_offsets"] = index.category_offsets
     result["view_refinement"] = {"top": refinement.top, "ring": refinement.ring, "ring_deg": refinement.ring_deg}
     result["machine"] = machine()
     result["date"] = time.strftime("%Y-%m-%d %H:%M")
@@ -486,8 +490,9 @@ def main(argv=None) -> int:
     p.add_argument("--turn-penalty", type=float, default=RetrievalConfig.query_turn_penalty,
                    help="what a turned match loses from its cosine")
     p.add_argument("--category-turns", default="index",
-                   help="'index' (its own, default), 'none', 'cv' (human queries: calibrated on the other half "
-                        "of the sketches, services.retrieval.turn_calibration) or Category:degrees,...")
+                   help="'index' (its own turns and offsets, default), 'none', 'cv' (human queries: calibrated "
+                        "on the other half of the sketches, services.retrieval.category_calibration) or "
+                        "Category:degrees,...")
     p.add_argument("--refine-top", type=int, default=RetrievalConfig.refine_top,
                    help="models re-scored at views drawn around the sketch's (default: the retrieval service's; "
                         "0: off)")

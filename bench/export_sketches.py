@@ -1,4 +1,4 @@
-"""Write Quick, Draw! doodles as sketch images by category, for `cloudsketch index calibrate-turns`.
+"""Write Quick, Draw! doodles as sketch images by category, for `cloudsketch index calibrate`.
 
     python -m bench.export_sketches [--quickdraw DIR] --out DIR [--exclude-fold F --folds N]
 

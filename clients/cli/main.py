@@ -25,10 +25,10 @@ def _index_build(args) -> int:
     return 0
 
 
-def _calibrate_turns(args) -> int:
-    from .calibrate_turns import run_calibrate_turns
+def _calibrate(args) -> int:
+    from .calibrate import run_calibrate
 
-    return run_calibrate_turns(args)
+    return run_calibrate(args)
 
 
 def _search(args) -> int:
@@ -88,14 +88,16 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--workers", type=int, default=None, help="render processes (default: all cores)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=_index_build)
-    c = idx.add_parser("calibrate-turns", help="measure from people's sketches which categories are stored on "
-                       "their side; writes the category turns into the index")
+    c = idx.add_parser("calibrate", help="measure from people's sketches which categories to search turned or "
+                       "with an offset; writes them into the index")
     c.add_argument("--index", type=Path, required=True, help="index directory (updated unless --dry-run)")
     c.add_argument("--sketches", type=Path, required=True, help="folder of <Category>/<name>.png sketches")
     c.add_argument("--candidates", default="90,180,270", help="quarter turns to try (degrees, comma-separated)")
-    c.add_argument("--min-gain", type=int, default=2, help="sketches a turn must put right, net (default 2)")
-    c.add_argument("--dry-run", action="store_true", help="print the turns, leave the index as it is")
-    c.set_defaults(func=_calibrate_turns)
+    c.add_argument("--offsets", default="0.01,0.02,0.03", help="category offsets to try (comma-separated; '' for none)")
+    c.add_argument("--min-gain", type=int, default=2,
+                   help="sketches of its category a change must put right (default 2)")
+    c.add_argument("--dry-run", action="store_true", help="print the result, leave the index as it is")
+    c.set_defaults(func=_calibrate)
 
     q = sub.add_parser("search", help="retrieve models for sketch images; one JSON line per sketch")
     q.add_argument("sketches", nargs="+", type=Path)

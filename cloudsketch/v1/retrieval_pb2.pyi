@@ -70,7 +70,14 @@ class GetIndexInfoRequest(_message.Message):
     def __init__(self) -> None: ...
 
 class IndexInfo(_message.Message):
-    __slots__ = ("descriptor", "backend", "view_set", "models", "views", "categories", "created", "category_turns")
+    __slots__ = ("descriptor", "backend", "view_set", "models", "views", "categories", "created", "category_turns", "category_offsets")
+    class CategoryOffsetsEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
     DESCRIPTOR_FIELD_NUMBER: _ClassVar[int]
     BACKEND_FIELD_NUMBER: _ClassVar[int]
     VIEW_SET_FIELD_NUMBER: _ClassVar[int]
@@ -79,6 +86,7 @@ class IndexInfo(_message.Message):
     CATEGORIES_FIELD_NUMBER: _ClassVar[int]
     CREATED_FIELD_NUMBER: _ClassVar[int]
     CATEGORY_TURNS_FIELD_NUMBER: _ClassVar[int]
+    CATEGORY_OFFSETS_FIELD_NUMBER: _ClassVar[int]
     descriptor: str
     backend: str
     view_set: str
@@ -87,7 +95,8 @@ class IndexInfo(_message.Message):
     categories: _containers.RepeatedScalarFieldContainer[str]
     created: str
     category_turns: _containers.RepeatedCompositeFieldContainer[CategoryTurns]
-    def __init__(self, descriptor: _Optional[str] = ..., backend: _Optional[str] = ..., view_set: _Optional[str] = ..., models: _Optional[int] = ..., views: _Optional[int] = ..., categories: _Optional[_Iterable[str]] = ..., created: _Optional[str] = ..., category_turns: _Optional[_Iterable[_Union[CategoryTurns, _Mapping]]] = ...) -> None: ...
+    category_offsets: _containers.ScalarMap[str, float]
+    def __init__(self, descriptor: _Optional[str] = ..., backend: _Optional[str] = ..., view_set: _Optional[str] = ..., models: _Optional[int] = ..., views: _Optional[int] = ..., categories: _Optional[_Iterable[str]] = ..., created: _Optional[str] = ..., category_turns: _Optional[_Iterable[_Union[CategoryTurns, _Mapping]]] = ..., category_offsets: _Optional[_Mapping[str, float]] = ...) -> None: ...
 
 class CategoryTurns(_message.Message):
     __slots__ = ("category", "degrees")

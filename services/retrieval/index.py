@@ -135,6 +135,7 @@ class SketchIndex:
         self._model_category = np.zeros(0, dtype=np.int32)  # model position -> category code
         self._views = np.zeros(0, dtype=VIEW_DTYPE)
         self._category_turns: dict[str, tuple[int, ...]] = {}
+        self._category_offsets: dict[str, float] = {}
 
     @classmethod
     def create(cls, descriptor: Descriptor, backend: IndexBackend, view_set_name: str,
@@ -177,7 +178,8 @@ class SketchIndex:
             return {"descriptor": self.descriptor.name, "backend": self.backend.name,
                     "view_set": self.view_set, "models": self.model_count, "views": self.view_count,
                     "categories": self.categories, "created": self.created,
-                    "category_turns": {c: list(d) for c, d in self._category_turns.items()}}
+                    "category_turns": {c: list(d) for c, d in self._category_turns.items()},
+                    "category_offsets": dict(self._category_offsets)}
 
     def view_camera(self, direction, roll_deg: float = 0.0) -> Camera:
         """The camera a view direction was rendered with (the index's camera params), turned by a
@@ -265,26 +267,34 @@ class SketchIndex:
                 return self._pooled_hits(scores, rows, k, views_per_model, pooling, rolls)
             return self._group(scores, rows, allowed, k, views_per_model, rolls)[0]
 
-    # --- category turns ---------------------------------------------------------------------
+    # --- category calibration (turns and offsets) ---------------------------------------------
     @property
     def category_turns(self) -> dict[str, tuple[int, ...]]:
         """Quarter turns each listed category's views are also searched at (unpenalised): how
-        people draw models the database stores on their side (services.retrieval.turn_calibration)."""
+        people draw models the database stores on their side (services.retrieval.category_calibration)."""
         with self._lock:
             return dict(self._category_turns)
 
-    def set_category_turns(self, turns: dict) -> None:
-        """Replace the category turns (saved with the index); every category must be in the index."""
-        checked = dict(QueryTurns((0,), 0.0, tuple(dict(turns).items())).by_category)
+    @property
+    def category_offsets(self) -> dict[str, float]:
+        """What each listed category's cosines gain (or lose) in a search (calibrated with the turns)."""
         with self._lock:
-            unknown = sorted(set(checked) - set(self._categories))
+            return dict(self._category_offsets)
+
+    def set_category_turns(self, turns: dict, offsets: dict | None = None) -> None:
+        """Replace the category turns and offsets (saved with the index); every category must be in
+        the index. Nothing changes when either is refused."""
+        checked = QueryTurns((0,), 0.0, tuple(dict(turns).items()), tuple(dict(offsets or {}).items()))
+        with self._lock:
+            unknown = sorted((set(dict(checked.by_category)) | set(dict(checked.offsets))) - set(self._categories))
             if unknown:
                 raise ValueError(f"category turns name categories the index does not hold: {', '.join(unknown)}")
-            self._category_turns = checked
+            self._category_turns, self._category_offsets = dict(checked.by_category), dict(checked.offsets)
 
     def turns_for(self, turns: QueryTurns | None) -> QueryTurns:
-        """The query turns a search uses: the caller's (or none) with the index's category turns."""
-        return (turns or QueryTurns((0,))).with_categories(self.category_turns)
+        """The query turns a search uses: the caller's (or none) with the index's category turns and offsets."""
+        with self._lock:
+            return (turns or QueryTurns((0,))).with_categories(self._category_turns, self._category_offsets)
 
     def _category_names(self) -> list[str]:
         """Category names in the order of their codes."""
@@ -450,6 +460,7 @@ class SketchIndex:
             "views": self.view_count,
             "categories": self.categories,
             "category_turns": {c: list(d) for c, d in self._category_turns.items()},
+            "category_offsets": self._category_offsets,
             "created": self.created,
             "updated": _now(),
             "files": files,
@@ -508,7 +519,7 @@ class SketchIndex:
         self._model_category = np.array([self._categories[m.category] for m in models], dtype=np.int32)
         self._views = views
         try:
-            self.set_category_turns(manifest.get("category_turns", {}))
+            self.set_category_turns(manifest.get("category_turns", {}), manifest.get("category_offsets", {}))
         except ValueError as exc:
             raise IndexIntegrityError(f"{directory / MANIFEST}: {exc}") from None
 

@@ -8,9 +8,11 @@ upright match wins a near tie (people draw upright). The hit says which turn mat
 ICP starts from the database camera turned the same way. BENCHMARKS.md has what it changed.
 
 Turned for every category, the sketch also finds wrong models that happen to match it turned, so
-`degrees` is off by default. `by_category` turns a category's views only, unpenalised: these are
-measured from people's sketches of that category (services.retrieval.turn_calibration) and kept
-with the index, so a whole category stored on its side is found without the others paying for it.
+`degrees` is off by default. `by_category` turns a category's views only, unpenalised, and `offsets`
+add to a category's cosines (a category whose views people draw unlike its models, such as PSB's
+flying birds against sitting ones, scores a little low): both are measured from people's sketches
+(services.retrieval.category_calibration) and kept with the index, so a whole category stored on its
+side is found without the others paying for it.
 """
 from __future__ import annotations
 
@@ -18,6 +20,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+MAX_OFFSET = 0.1  # a category offset moves cosines by at most this (calibrated ones are a few hundredths)
 
 
 def quarter_turns(degrees: Sequence, what: str = "query turns") -> tuple[int, ...]:
@@ -34,6 +38,7 @@ class QueryTurns:
     degrees: tuple = (0, 90, 270)  # counter-clockwise quarter turns of the sketch; () or (0,): off
     penalty: float = 0.03  # subtracted from a turned match's cosine
     by_category: tuple = ()  # ((category, (degrees, ...)), ...): turns for that category's views only
+    offsets: tuple = ()  # ((category, offset), ...): added to that category's cosines
 
     def __post_init__(self):
         degrees = quarter_turns(self.degrees)
@@ -45,10 +50,16 @@ class QueryTurns:
         by_category = tuple(sorted((str(c), tuple(sorted(quarter_turns(d, f"category {c!r}'s turns"))))
                                    for c, d in dict(self.by_category).items()))
         object.__setattr__(self, "by_category", tuple((c, d) for c, d in by_category if set(d) - {0}))
+        offsets = tuple(sorted((str(c), float(o)) for c, o in dict(self.offsets).items() if float(o) != 0.0))
+        for c, o in offsets:
+            if not -MAX_OFFSET <= o <= MAX_OFFSET:
+                raise ValueError(f"category {c!r}'s offset must be in [-{MAX_OFFSET}, {MAX_OFFSET}], got {o}")
+        object.__setattr__(self, "offsets", offsets)
 
-    def with_categories(self, turns: Mapping[str, Sequence[int]]) -> QueryTurns:
-        """These turns with `turns` as the per-category ones (replacing any)."""
-        return QueryTurns(self.degrees, self.penalty, tuple(turns.items()))
+    def with_categories(self, turns: Mapping[str, Sequence[int]], offsets: Mapping[str, float] | None = None
+                        ) -> QueryTurns:
+        """These turns with `turns` (and `offsets`) as the per-category ones, replacing any."""
+        return QueryTurns(self.degrees, self.penalty, tuple(turns.items()), tuple((offsets or {}).items()))
 
     @property
     def all_degrees(self) -> tuple[int, ...]:
@@ -58,17 +69,20 @@ class QueryTurns:
 
     @property
     def active(self) -> bool:
-        return len(self.all_degrees) > 1
+        """Whether a search must score views by turn and category (not plainly by cosine)."""
+        return len(self.all_degrees) > 1 or bool(self.offsets)
 
     def turned(self, sketch: np.ndarray) -> list[np.ndarray]:
         """The sketch turned by each of all_degrees, in order."""
         return [np.ascontiguousarray(np.rot90(sketch, d // 90)) for d in self.all_degrees]
 
     def penalty_of(self, category: str, degree: int) -> float:
-        """What a match of the sketch turned by `degree` with `category`'s views loses; inf: not searched."""
+        """What a match of the sketch turned by `degree` with `category`'s views loses (less the
+        category's offset); inf: not searched."""
+        offset = dict(self.offsets).get(category, 0.0)
         if degree == 0 or degree in dict(self.by_category).get(category, ()):
-            return 0.0
-        return self.penalty if degree in self.degrees else np.inf
+            return -offset
+        return self.penalty - offset if degree in self.degrees else np.inf
 
     def penalty_table(self, categories: Sequence[str]) -> np.ndarray:
         """(T, C): penalty_of for each of all_degrees and each category, in the order given."""

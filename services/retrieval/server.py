@@ -104,7 +104,7 @@ class RetrievalServicer(retrieval_pb2_grpc.RetrievalServicer):
     def GetIndexInfo(self, request, context):
         info = self.index.info()
         turns = [retrieval_pb2.CategoryTurns(category=c, degrees=d) for c, d in info.pop("category_turns").items()]
-        return retrieval_pb2.IndexInfo(**info, category_turns=turns)
+        return retrieval_pb2.IndexInfo(**info, category_turns=turns)  # category_offsets: a map, as it is
 
     def close(self) -> None:
         self._channel.close()

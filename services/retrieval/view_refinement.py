@@ -97,8 +97,8 @@ def refine(index: SketchIndex, query: np.ndarray, hits: Sequence[Hit], refinemen
     The first `top` hits of the first hit's category are refined: a drawn view's cosine replaces
     the model's own score when higher, and the hit's direction becomes that view's; with class
     pooling the hit's blended score moves by (1 - pool_weight) times as much (its category's part
-    stays). A turned hit (roll) is drawn turned and pays its turn's penalty (turns), as its search
-    match did."""
+    stays). A turned hit (roll) is drawn turned; its drawn views pay what its search match paid
+    (the turn's penalty, less its category's offset: turns)."""
     if not hits:
         return []
     chosen = [i for i, h in enumerate(hits) if h.category == hits[0].category][:refinement.top]
@@ -108,7 +108,7 @@ def refine(index: SketchIndex, query: np.ndarray, hits: Sequence[Hit], refinemen
                        for h, dirs in zip(top, plans, strict=True)])
     refined = []
     for hit, dirs, images in zip(top, plans, drawings, strict=True):
-        penalty = turns.penalty_for_roll(hit.category, hit.roll_deg) if turns is not None and hit.roll_deg else 0.0
+        penalty = turns.penalty_for_roll(hit.category, hit.roll_deg) if turns is not None else 0.0
         cosines = _cosines(index.descriptor, images, query) - penalty
         i = int(np.argmax(cosines))
         own = hit.score if hit.view_score is None else hit.view_score

@@ -171,7 +171,7 @@ def test_category_turns_are_served_and_refined_turned(index_dir, models_dir, ren
     live = tmp_path / "live"
     shutil.copytree(index_dir, live)
     index = SketchIndex.load(live)
-    index.set_category_turns({"Chair": (270,)})
+    index.set_category_turns({"Chair": (270,)}, {"Vase": 0.01})
     index.save(live)
     renderer = PyrenderRenderer()
     mesh, _ = normalize_mesh(formats.load_mesh(sorted(models_dir.glob("Chair/*.off"))[0]))
@@ -186,6 +186,7 @@ def test_category_turns_are_served_and_refined_turned(index_dir, models_dir, ren
         stub = retrieval_pb2_grpc.RetrievalStub(channel_to(address))
         info = stub.GetIndexInfo(retrieval_pb2.GetIndexInfoRequest(), timeout=5)
         assert [(t.category, list(t.degrees)) for t in info.category_turns] == [("Chair", [270])]
+        assert dict(info.category_offsets) == {"Vase": pytest.approx(0.01)}
         resp = stub.Search(retrieval_pb2.SearchRequest(sketch=_png(sketch), k=5), timeout=30)
     assert resp.hits[0].category == "Chair" and resp.hits[0].roll_deg == 90.0
     assert all(h.roll_deg == 0.0 for h in resp.hits if h.category != "Chair")

@@ -1,4 +1,5 @@
-"""Category turns: one category's views searched turned, kept with the index, calibrated from sketches."""
+"""Category turns and offsets: one category's views searched turned or shifted, kept with the index,
+calibrated from sketches."""
 from __future__ import annotations
 
 import json
@@ -9,10 +10,10 @@ import pytest
 from bench.eval_retrieval import cross_validated_turns, parse_category_turns
 from bench.queries import Query
 from clients.cli.main import main as cli_main
+from services.retrieval.category_calibration import calibrate_categories
 from services.retrieval.faiss_backend import FaissFlat
 from services.retrieval.index import IndexIntegrityError, ModelDrawings, SketchIndex, build_index
 from services.retrieval.query_turns import QueryTurns
-from services.retrieval.turn_calibration import calibrate_turns
 
 from .test_retrieval_index import CAMERA, _descriptor, _factory
 from .test_retrieval_shapes import directions, draw, views_of
@@ -55,6 +56,13 @@ def test_turns_by_category_are_validated_and_searched_only_there():
     assert QueryTurns((0,)).with_categories({"Ant": [180]}).all_degrees == (0, 180)
     with pytest.raises(ValueError, match="category 'Ant'.s turns must be distinct quarter turns"):
         QueryTurns((0,), 0.0, (("Ant", (45,)),))
+    shifted = QueryTurns((0,), 0.0, offsets=(("Bird", 0.02), ("Cup", 0.0)))
+    assert shifted.offsets == (("Bird", 0.02),) and shifted.active and shifted.all_degrees == (0,)
+    assert shifted.penalty_of("Bird", 0) == -0.02 and shifted.penalty_of("Cup", 0) == 0.0
+    assert np.isinf(shifted.penalty_of("Bird", 90))  # an offset searches no turn
+    for bad in (0.2, -0.11, float("nan")):
+        with pytest.raises(ValueError, match="category 'Bird'.s offset must be in"):
+            QueryTurns((0,), 0.0, offsets=(("Bird", bad),))
 
 
 def test_a_category_stored_on_its_side_is_found_turned(lying):
@@ -73,20 +81,36 @@ def test_a_category_stored_on_its_side_is_found_turned(lying):
         lying.set_category_turns({})
 
 
+def test_a_category_offset_shifts_its_scores_and_nothing_else(lying):
+    sketch = draw("triangle")
+    plain = {h.model_id: h.score for h in lying.search(sketch, k=4)}
+    lying.set_category_turns({}, {"Lying": 0.05})
+    try:
+        shifted = {h.model_id: h.score for h in lying.search(sketch, k=4)}
+    finally:
+        lying.set_category_turns({})
+    assert shifted["Lying/triangle"] == pytest.approx(plain["Lying/triangle"] + 0.05, abs=1e-6)
+    assert all(shifted[m] == pytest.approx(plain[m], abs=1e-6) for m in plain if m != "Lying/triangle")
+
+
 def test_category_turns_are_checked_saved_and_refused_when_stale(lying, tmp_path):
     with pytest.raises(ValueError, match="categories the index does not hold: Ant"):
         lying.set_category_turns({"Ant": (90,), "Lying": (90,)})
     with pytest.raises(ValueError, match="quarter turns"):
         lying.set_category_turns({"Lying": (30,)})
     assert lying.category_turns == {}  # nothing half set
-    lying.set_category_turns({"Lying": [270, 90]})
+    with pytest.raises(ValueError, match="categories the index does not hold: Gone"):
+        lying.set_category_turns({"Lying": (90,)}, {"Gone": 0.01})
+    assert lying.category_turns == {} and lying.category_offsets == {}
+    lying.set_category_turns({"Lying": [270, 90]}, {"Round": 0.02})
     try:
         lying.save(tmp_path / "idx")
         assert lying.info()["category_turns"] == {"Lying": [90, 270]}
+        assert lying.info()["category_offsets"] == {"Round": 0.02}
     finally:
         lying.set_category_turns({})
     loaded = SketchIndex.load(tmp_path / "idx", descriptor_factory=_factory)
-    assert loaded.category_turns == {"Lying": (90, 270)}
+    assert loaded.category_turns == {"Lying": (90, 270)} and loaded.category_offsets == {"Round": 0.02}
     manifest = tmp_path / "idx" / "manifest.json"
     doc = json.loads(manifest.read_text())
     doc["category_turns"] = {"Gone": [90]}
@@ -97,27 +121,49 @@ def test_category_turns_are_checked_saved_and_refused_when_stale(lying, tmp_path
 
 def test_calibration_finds_the_category_on_its_side(lying):
     sketches = _sketches()
-    result = calibrate_turns(lying, sketches + [(np.full((64, 64), 255, np.uint8), "Round"),
-                                                (draw("star"), "Unknown")])
-    assert result.turns == {"Lying": (90,)}
+    result = calibrate_categories(lying, sketches + [(np.full((64, 64), 255, np.uint8), "Round"),
+                                                     (draw("star"), "Unknown")])
+    assert result.turns == {"Lying": (90,)} and result.offsets == {}  # the turn puts all right: no offset needed
     assert (result.sketches, result.right_before, result.right_after) == (14, 8, 14)
     assert result.steps[0]["category"] == "Lying" and result.steps[0]["gain"] == 6
     assert result.ignored == {"no strokes": 1, "category not in the index": 1}
     assert lying.category_turns == {}  # the index is not changed
-    assert calibrate_turns(lying, sketches, min_gain=7).turns == {}  # six sketches gain, not seven
-    assert calibrate_turns(lying, sketches, candidates=(180,)).turns == {}  # the wrong turn gains nothing
+    assert calibrate_categories(lying, sketches, min_gain=7).turns == {}  # six sketches gain, not seven
+    wrong_turn = calibrate_categories(lying, sketches, candidates=(180,), offsets=())
+    assert wrong_turn.turns == {} and wrong_turn.offsets == {}  # the wrong turn gains nothing
+
+
+def test_calibration_finds_an_offset_for_a_category_drawn_unlike_its_models(lying):
+    """Squares drawn turned by 25 degrees score just below the star: a small offset for Angular puts
+    them right and costs none of the star sketches."""
+    sketches, margins = [], []
+    for a in (0.5, 0.6, 0.7, 0.8, 0.9):
+        image = draw("square", aspect=a, angle_deg=25.0)
+        best = {}
+        for h in lying.search(image, k=4):
+            best.setdefault(h.category, h.score)
+        margins.append(best["Round"] - best["Angular"])
+        sketches.append((image, "Angular"))
+    assert all(0 < m < 0.03 for m in margins), margins  # the setting: Round first, Angular close behind
+    sketches += [(v, "Round") for v in views_of("star")]
+    result = calibrate_categories(lying, sketches, candidates=(180,), offsets=(0.02, 0.05))
+    assert result.turns == {} and list(result.offsets) == ["Angular"]
+    assert (result.right_before, result.right_after) == (4, 9)
+    assert result.steps == [{"category": "Angular", "offset": result.offsets["Angular"], "gain": 5,
+                             "class_gain": 1.0, "ap_gain": result.steps[0]["ap_gain"]}]
+    assert calibrate_categories(lying, sketches, candidates=(180,), offsets=()).offsets == {}
 
 
 @pytest.mark.parametrize("kw,message", [({"candidates": (0, 90)}, "other than 0"), ({"candidates": (45,)}, "quarter"),
-                                        ({"min_gain": 0}, "min_gain")])
+                                        ({"min_gain": 0}, "min_gain"), ({"offsets": (0.5,)}, "offset must be in")])
 def test_calibration_refuses_bad_settings(lying, kw, message):
     with pytest.raises(ValueError, match=message):
-        calibrate_turns(lying, _sketches(), **kw)
+        calibrate_categories(lying, _sketches(), **kw)
 
 
 def test_calibration_needs_sketches_of_the_index(lying):
     with pytest.raises(ValueError, match="no sketch of a category the index holds"):
-        calibrate_turns(lying, [(draw("star"), "Unknown")])
+        calibrate_categories(lying, [(draw("star"), "Unknown")])
 
 
 def test_cross_validation_calibrates_each_fold_on_the_other(lying):
@@ -125,7 +171,7 @@ def test_cross_validation_calibrates_each_fold_on_the_other(lying):
     turns_of, folds = cross_validated_turns(lying, queries, folds=2)
     assert [f["fold"] for f in folds] == [0, 1] and all(f["turns"] == {"Lying": [90]} for f in folds)
     assert [f["queries"] for f in folds] == [14, 14] and folds[0]["sketches"] == 14  # calibrated on the other 14
-    assert turns_of(queries[0]) == {"Lying": (90,)}
+    assert turns_of(queries[0]) == ({"Lying": (90,)}, {})
     assert parse_category_turns("Ant:90,Bird:90+270") == {"Ant": (90,), "Bird": (90, 270)}
     assert parse_category_turns("cv") == "cv" and parse_category_turns("none") == "none"
     with pytest.raises(ValueError, match="Category:degrees"):
@@ -139,7 +185,7 @@ def test_cli_calibrates_and_writes_the_index(lying, tmp_path, capsys):
         (tmp_path / "sketches" / category).mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(tmp_path / "sketches" / category / f"{i}.png"), image)
     lying.save(tmp_path / "idx")
-    args = ["index", "calibrate-turns", "--index", str(tmp_path / "idx"), "--sketches", str(tmp_path / "sketches")]
+    args = ["index", "calibrate", "--index", str(tmp_path / "idx"), "--sketches", str(tmp_path / "sketches")]
     assert cli_main(args + ["--dry-run"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["turns"] == {"Lying": [90]} and not out["written"]
@@ -148,7 +194,7 @@ def test_cli_calibrates_and_writes_the_index(lying, tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["written"]
     assert SketchIndex.load(tmp_path / "idx").category_turns == {"Lying": (90,)}
     with pytest.raises(SystemExit, match=r"no <Category>/\*\.png"):
-        cli_main(["index", "calibrate-turns", "--index", str(tmp_path / "idx"), "--sketches", str(tmp_path / "idx")])
+        cli_main(["index", "calibrate", "--index", str(tmp_path / "idx"), "--sketches", str(tmp_path / "idx")])
 
 
 def test_quickdraw_doodles_export_by_category_and_fold(tmp_path):
@@ -171,8 +217,8 @@ def test_quickdraw_doodles_export_by_category_and_fold(tmp_path):
 
 
 def test_calibration_ranks_as_search_does(lying):
+    from services.retrieval.category_calibration import _Scorer
     from services.retrieval.class_pooling import ClassPooling
-    from services.retrieval.turn_calibration import _Scorer
 
     pooling = ClassPooling(0.5, 2)
     sketches = _sketches()

@@ -1,12 +1,12 @@
-"""`cloudsketch index calibrate-turns`: measure which categories the database stores on their side.
+"""`cloudsketch index calibrate`: measure from people's sketches how to search each category.
 
-    cloudsketch index calibrate-turns --index DIR --sketches DIR [--dry-run]
+    cloudsketch index calibrate --index DIR --sketches DIR [--dry-run]
 
 --sketches holds people's sketches by category: <Category>/<name>.png (or .jpg), the category
-names as in the index. The chosen category turns (services.retrieval.turn_calibration) are written
-into the index, which every search then uses; a running retrieval service sees them when it next
-loads the index. Prints one JSON object: the turns and how many sketches found their category first
-before and after.
+names as in the index. The chosen category turns and offsets (services.retrieval.category_calibration)
+are written into the index, which every search then uses; a running retrieval service sees them
+when it next loads the index. Prints one JSON object: the turns, the offsets and how many sketches
+found their category first before and after.
 """
 from __future__ import annotations
 
@@ -33,20 +33,22 @@ def read_sketches(directory: Path) -> list:
     return out
 
 
-def run_calibrate_turns(args) -> int:
+def run_calibrate(args) -> int:
+    from services.retrieval.category_calibration import calibrate_categories
     from services.retrieval.index import SketchIndex
     from services.retrieval.server import load_config
-    from services.retrieval.turn_calibration import calibrate_turns
 
     index = SketchIndex.load(args.index)
     config = load_config(args.config)
-    candidates = tuple(int(d) for d in args.candidates.split(",") if d.strip())
     try:
-        result = calibrate_turns(index, read_sketches(args.sketches), candidates, args.min_gain, config.pooling)
+        candidates = tuple(int(d) for d in args.candidates.split(",") if d.strip())
+        offsets = tuple(float(o) for o in args.offsets.split(",") if o.strip())
+        result = calibrate_categories(index, read_sketches(args.sketches), candidates, args.min_gain, config.pooling,
+                                      offsets)
     except ValueError as exc:
-        raise SystemExit(f"calibrate-turns: {exc}") from None
+        raise SystemExit(f"calibrate: {exc}") from None
     if not args.dry_run:
-        index.set_category_turns(result.turns)
+        index.set_category_turns(result.turns, result.offsets)
         index.save(args.index)
     print(json.dumps({**result.to_json(), "written": not args.dry_run}))
     return 0

@@ -1,17 +1,20 @@
-"""Category turns measured from people's sketches: which categories the database stores on their side.
+"""Category turns and offsets measured from people's sketches: how to search each category.
 
 Meshes come in arbitrary poses, and a database view is rendered with the camera's up along the
 file's +Y. When a whole category lies on its side (PSB's ants stand on their tails), no view shows
 it the way people draw it, and its sketches find other categories. Turning every sketch for every
 category finds them but costs the rest (BENCHMARKS.md, query turns); turning one category's views
-costs only what that category's turned views take from others. Which category and which turn is
-measured here, from labelled sketches of the index's categories: greedily, the (category, quarter
-turn) that most raises the share of sketches whose first hit is their category, averaged over the
-categories (each category's sketches weigh alike, so one with few sketches is not outvoted by one
-with many; ties: the larger gain in average precision), is added while that category itself gains
-at least `min_gain` sketches and no sketches are lost in total. The result is kept with the
-index (SketchIndex.set_category_turns), so it is data of the database, not code: a new category
-is calibrated with a few sketches of it.
+costs only what that category's turned views take from others. And where people draw a category
+unlike its models (PSB's birds fly with spread wings, people draw them sitting), its views score a
+little low against every sketch of it: a small offset added to its cosines lets it win its own.
+
+Which category, which turn and which offset is measured here, from labelled sketches of the index's
+categories: greedily, the change (a category's quarter turn, or its offset) that most raises the
+share of sketches whose first hit is their category, averaged over the categories (each category's
+sketches weigh alike, so one with few sketches is not outvoted by one with many; ties: the larger
+gain in average precision), is made while that category itself gains at least `min_gain` sketches
+and no sketches are lost in total. The result is kept with the index (SketchIndex.set_category_turns),
+so it is data of the database, not code: a new category is calibrated with a few sketches of it.
 """
 from __future__ import annotations
 
@@ -26,16 +29,18 @@ from .query_turns import QueryTurns, quarter_turns
 
 
 @dataclass
-class TurnCalibration:
+class CategoryCalibration:
     turns: dict[str, tuple[int, ...]]  # the category turns chosen
+    offsets: dict[str, float]  # the category offsets chosen
     sketches: int  # sketches used (of the index's categories, with strokes)
     right_before: int  # sketches whose first hit is their category, without category turns
     right_after: int  # and with the chosen ones
-    steps: list[dict] = field(default_factory=list)  # each choice: category, degrees, gain, ap_gain
+    steps: list[dict] = field(default_factory=list)  # each choice: category, degrees or offset, gains
     ignored: dict[str, int] = field(default_factory=dict)  # sketches left out, by why
 
     def to_json(self) -> dict:
-        return {"turns": {c: list(d) for c, d in self.turns.items()}, "sketches": self.sketches,
+        return {"turns": {c: list(d) for c, d in self.turns.items()}, "offsets": self.offsets,
+                "sketches": self.sketches,
                 "right_before": self.right_before, "right_after": self.right_after, "steps": self.steps,
                 "ignored": self.ignored}
 
@@ -72,12 +77,14 @@ class _Scorer:
             self.scores.append(index.model_scores(vectors.astype(np.float32)))  # (turns, models)
             self.labels.append(category)
 
-    def score(self, by_category: dict[str, tuple[int, ...]]) -> tuple[np.ndarray, np.ndarray]:
+    def score(self, by_category: dict[str, tuple[int, ...]], offsets: dict[str, float] | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
         """Per sketch: whether its first hit is its category, and its average precision."""
         allowed = np.array([[d == 0 or d in by_category.get(c, ()) for c in self.categories] for d in self.degrees])
+        shift = np.array([(offsets or {}).get(c, 0.0) for c in self.categories])
         right, ap = [], []
         for scores, label in zip(self.scores, self.labels, strict=True):
-            best = np.where(allowed, scores, -np.inf).max(axis=0)
+            best = np.where(allowed, scores, -np.inf).max(axis=0) + shift
             if self.pooling is not None and self.pooling.active:
                 best = pooled_scores(best, self.codes, self.pooling)
             ranked = self.categories[np.argsort(-best, kind="stable")]
@@ -86,10 +93,12 @@ class _Scorer:
         return np.asarray(right), np.asarray(ap)
 
 
-def calibrate_turns(index: SketchIndex, sketches: Sequence[tuple[np.ndarray, str]],
+def calibrate_categories(index: SketchIndex, sketches: Sequence[tuple[np.ndarray, str]],
                     candidates: Sequence[int] = (90, 180, 270), min_gain: int = 2,
-                    pooling: ClassPooling | None = None) -> TurnCalibration:
-    """The category turns that `sketches` ((image, category) pairs) say the index needs (see the module).
+                    pooling: ClassPooling | None = None,
+                    offsets: Sequence[float] = (0.01, 0.02, 0.03)) -> CategoryCalibration:
+    """The category turns and offsets that `sketches` ((image, category) pairs) say the index needs
+    (see the module); offsets: the ones to try (() for turns only).
 
     pooling: the class pooling searches use (the retrieval service's). The index is not changed."""
     candidates = quarter_turns(candidates, "calibration candidates")
@@ -97,6 +106,7 @@ def calibrate_turns(index: SketchIndex, sketches: Sequence[tuple[np.ndarray, str
         raise ValueError(f"calibration candidates must be turns other than 0, got {candidates}")
     if not isinstance(min_gain, (int, np.integer)) or min_gain < 1:
         raise ValueError(f"min_gain must be a positive number of sketches, got {min_gain!r}")
+    QueryTurns((0,), 0.0, offsets=tuple((str(i), o) for i, o in enumerate(offsets)))  # in range, or ValueError
     scorer = _Scorer(index, sketches, (0, *sorted(candidates)), pooling)
     if not scorer.labels:
         raise ValueError("no sketch of a category the index holds (with strokes) to calibrate with")
@@ -104,27 +114,30 @@ def calibrate_turns(index: SketchIndex, sketches: Sequence[tuple[np.ndarray, str
     # A category's sketches weigh 1/its count: one with few sketches is not outvoted by one with many.
     _, inverse, counts = np.unique(labels, return_inverse=True, return_counts=True)
     weights = 1.0 / counts[inverse]
-    chosen: dict[str, tuple[int, ...]] = {}
-    right, ap = scorer.score(chosen)
+    turns: dict[str, tuple[int, ...]] = {}
+    shifts: dict[str, float] = {}
+    right, ap = scorer.score(turns)
     before, steps = int(right.sum()), []
     while True:
         best = None
-        for category in sorted(set(scorer.labels) - set(chosen)):
+        for category in sorted(set(scorer.labels)):
             own = labels == category
             if (~right[own]).sum() < min_gain:
-                continue  # too few of its sketches are wrong for a turn to gain enough
-            for degree in candidates:
-                r, a = scorer.score({**chosen, category: (degree,)})
+                continue  # too few of its sketches are wrong for a change to gain enough
+            moves = [] if category in turns else [("degrees", [d], {**turns, category: (d,)}, shifts)
+                                                   for d in candidates]
+            moves += [] if category in shifts else [("offset", o, turns, {**shifts, category: o}) for o in offsets]
+            for kind, value, t, o in moves:
+                r, a = scorer.score(t, o)
                 gain = int(r.sum() - right.sum())
                 class_gain = float(weights @ (r.astype(float) - right))
                 if int(r[own].sum() - right[own].sum()) >= min_gain and gain >= 0 and class_gain > 1e-9:
                     key = (class_gain, float(a.sum() - ap.sum()))
                     if best is None or key > best[0]:
-                        best = (key, category, degree, gain, r, a)
+                        best = (key, category, kind, value, t, o, gain, r, a)
         if best is None:
             break
-        (class_gain, ap_gain), category, degree, gain, right, ap = best
-        chosen[category] = (degree,)
-        steps.append({"category": category, "degrees": [degree], "gain": gain,
+        (class_gain, ap_gain), category, kind, value, turns, shifts, gain, right, ap = best
+        steps.append({"category": category, kind: value, "gain": gain,
                       "class_gain": round(class_gain, 4), "ap_gain": round(ap_gain / len(labels), 4)})
-    return TurnCalibration(chosen, len(labels), before, int(right.sum()), steps, scorer.ignored)
+    return CategoryCalibration(turns, shifts, len(labels), before, int(right.sum()), steps, scorer.ignored)
