@@ -205,7 +205,7 @@ def parse_category_turns(spec: str | None):
     return out
 
 
-def cross_validated_turns(index, queries: Sequence[Query], folds: int = 2, pooling=None):
+def cross_validated_turns(index, queries: Sequence[Query], folds: int = 2, pooling=None, offsets=None):
     """Category turns and offsets for each query calibrated on the other folds' queries only
     (bench.queries.stratified_folds), as (query -> (turns, offsets), each fold's calibration JSON)."""
     from services.retrieval.category_calibration import calibrate_categories
@@ -214,7 +214,7 @@ def cross_validated_turns(index, queries: Sequence[Query], folds: int = 2, pooli
     per_fold, described = [], []
     for f in range(folds):
         calibration = calibrate_categories(index, [(q.image, q.psb_class) for q in queries if fold[q.key_id] != f],
-                                      pooling=pooling)
+                                           pooling=pooling, **({} if offsets is None else {"offsets": offsets}))
         per_fold.append((calibration.turns, calibration.offsets))
         described.append({"fold": f, "queries": sum(fold[q.key_id] == f for q in queries), **calibration.to_json()})
     return (lambda q: per_fold[fold[q.key_id]]), described
@@ -223,12 +223,13 @@ def cross_validated_turns(index, queries: Sequence[Query], folds: int = 2, pooli
 def run(index_dir: Path | str, query_set: str, models_dir: Path | str = DEFAULT_MODELS,
         quickdraw_dir: Path | str = DEFAULT_QUICKDRAW, seed: int = 0, per_model: int = 2,
         progress: bool = False, parts: bool = False, pooling=None, turns=None, refinement=None,
-        category_turns=None, **query_kw) -> dict:
+        category_turns=None, calibration_offsets=None, **query_kw) -> dict:
     """Evaluate the index in index_dir on a query set ('synthetic' or 'human'); returns the results
     (what the CLI writes as JSON). parts: a galif-cnn index's parts answer the same queries too
     (result["parts"]). pooling: the ClassPooling to rank with (default: the retrieval service's
     configured default). turns, refinement: the QueryTurns and ViewRefinement (default: the service's).
-    category_turns: see parse_category_turns (a dict sets them). query_kw: see make_queries."""
+    category_turns: see parse_category_turns (a dict sets them); calibration_offsets: the offsets 'cv'
+    tries (default: the calibration's). query_kw: see make_queries."""
     from services.retrieval.index import SketchIndex
 
     pooling = RetrievalConfig().pooling if pooling is None else pooling
@@ -245,7 +246,8 @@ def run(index_dir: Path | str, query_set: str, models_dir: Path | str = DEFAULT_
     if category_turns == "cv":
         if query_set != "human":
             raise ValueError("cross-validated category turns need labelled human sketches (--queries human)")
-        per_query_turns, calibration = cross_validated_turns(index, queries, pooling=pooling)
+        per_query_turns, calibration = cross_validated_turns(index, queries, pooling=pooling,
+                                                             offsets=calibration_offsets)
     elif category_turns == "none":
         index.set_category_turns({})
     elif isinstance(category_turns, dict):
@@ -493,6 +495,9 @@ def main(argv=None) -> int:
                    help="'index' (its own turns and offsets, default), 'none', 'cv' (human queries: calibrated "
                         "on the other half of the sketches, services.retrieval.category_calibration) or "
                         "Category:degrees,...")
+    p.add_argument("--calibration-offsets", default=None,
+                   help="with --category-turns cv: the category offsets to try (comma-separated; default the "
+                        "calibration's)")
     p.add_argument("--refine-top", type=int, default=RetrievalConfig.refine_top,
                    help="models re-scored at views drawn around the sketch's (default: the retrieval service's; "
                         "0: off)")
@@ -519,6 +524,8 @@ def main(argv=None) -> int:
         p.error(str(exc))
     result = run(a.index, a.queries, a.models, a.quickdraw, a.seed, a.per_model, progress=not a.quiet, parts=a.parts,
                  pooling=pooling, turns=turns, refinement=refinement, category_turns=category_turns,
+                 calibration_offsets=None if a.calibration_offsets is None else
+                 tuple(float(o) for o in a.calibration_offsets.split(",") if o.strip()),
                  min_offset_deg=a.min_offset, max_offset_deg=a.max_offset or None, perturb=not a.clean,
                  line_widths=tuple(int(w) for w in a.line_widths.split(",")),
                  human_width=a.human_width, human_scale_to=a.human_scale,
