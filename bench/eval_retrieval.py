@@ -91,7 +91,7 @@ def evaluate(index, queries: Iterable[Query], progress: bool = False, pooling=No
         t0 = time.perf_counter()
         error = None
         if category_turns is not None:
-            index.set_category_turns(*category_turns(q))
+            index.set_category_calibration(*category_turns(q))
         try:
             hits = view_refinement.search(index, q.image, n_models, None, pooling, turns, refinement, drawer)
         except ValueError as exc:  # e.g. "sketch has no strokes"
@@ -186,7 +186,7 @@ def part_index(index, part: str):
     for pos, m in enumerate(index.models):
         rows = owners == pos
         out.add_encoded(m.model_id, m.category, m.source, vectors[rows], index._views["direction"][rows], m.faces)
-    out.set_category_turns(index.category_turns, index.category_offsets)
+    out.set_category_calibration(index.category_turns, index.category_offsets)
     return out
 
 
@@ -249,9 +249,9 @@ def run(index_dir: Path | str, query_set: str, models_dir: Path | str = DEFAULT_
         per_query_turns, calibration = cross_validated_turns(index, queries, pooling=pooling,
                                                              offsets=calibration_offsets)
     elif category_turns == "none":
-        index.set_category_turns({})
+        index.set_category_calibration({})
     elif isinstance(category_turns, dict):
-        index.set_category_turns(category_turns)
+        index.set_category_calibration(category_turns)
     t0 = time.perf_counter()
     result = evaluate(index, queries, progress=progress, pooling=pooling, turns=turns, refinement=refinement,
                       category_turns=per_query_turns)

@@ -48,7 +48,7 @@ def run_calibrate(args) -> int:
     except ValueError as exc:
         raise SystemExit(f"calibrate: {exc}") from None
     if not args.dry_run:
-        index.set_category_turns(result.turns, result.offsets)
+        index.set_category_calibration(result.turns, result.offsets)
         index.save(args.index)
     print(json.dumps({**result.to_json(), "written": not args.dry_run}))
     return 0

@@ -13,7 +13,7 @@ categories: greedily, the change (a category's quarter turn, or its offset) that
 share of sketches whose first hit is their category, averaged over the categories (each category's
 sketches weigh alike, so one with few sketches is not outvoted by one with many; ties: the larger
 gain in average precision), is made while that category itself gains at least `min_gain` sketches
-and no sketches are lost in total. The result is kept with the index (SketchIndex.set_category_turns),
+and no sketches are lost in total. The result is kept with the index (SketchIndex.set_category_calibration),
 so it is data of the database, not code: a new category is calibrated with a few sketches of it.
 """
 from __future__ import annotations

@@ -281,7 +281,7 @@ class SketchIndex:
         with self._lock:
             return dict(self._category_offsets)
 
-    def set_category_turns(self, turns: dict, offsets: dict | None = None) -> None:
+    def set_category_calibration(self, turns: dict, offsets: dict | None = None) -> None:
         """Replace the category turns and offsets (saved with the index); every category must be in
         the index. Nothing changes when either is refused."""
         checked = QueryTurns((0,), 0.0, tuple(dict(turns).items()), tuple(dict(offsets or {}).items()))
@@ -519,7 +519,7 @@ class SketchIndex:
         self._model_category = np.array([self._categories[m.category] for m in models], dtype=np.int32)
         self._views = views
         try:
-            self.set_category_turns(manifest.get("category_turns", {}), manifest.get("category_offsets", {}))
+            self.set_category_calibration(manifest.get("category_turns", {}), manifest.get("category_offsets", {}))
         except ValueError as exc:
             raise IndexIntegrityError(f"{directory / MANIFEST}: {exc}") from None
 

@@ -171,7 +171,7 @@ def test_category_turns_are_served_and_refined_turned(index_dir, models_dir, ren
     live = tmp_path / "live"
     shutil.copytree(index_dir, live)
     index = SketchIndex.load(live)
-    index.set_category_turns({"Chair": (270,)}, {"Vase": 0.01})
+    index.set_category_calibration({"Chair": (270,)}, {"Vase": 0.01})
     index.save(live)
     renderer = PyrenderRenderer()
     mesh, _ = normalize_mesh(formats.load_mesh(sorted(models_dir.glob("Chair/*.off"))[0]))

@@ -68,7 +68,7 @@ def test_turns_by_category_are_validated_and_searched_only_there():
 def test_a_category_stored_on_its_side_is_found_turned(lying):
     upright = draw("triangle")
     assert lying.search(upright, k=4)[0].category != "Lying"
-    lying.set_category_turns({"Lying": (90,)})
+    lying.set_category_calibration({"Lying": (90,)})
     try:
         hits = lying.search(upright, k=4)
         assert hits[0].model_id == "Lying/triangle" and hits[0].roll_deg == 270.0
@@ -78,37 +78,37 @@ def test_a_category_stored_on_its_side_is_found_turned(lying):
         assert all(h.roll_deg == 0.0 for h in star if h.category != "Lying")
         assert lying.search(upright, k=2, category="Round")[0].roll_deg == 0.0
     finally:
-        lying.set_category_turns({})
+        lying.set_category_calibration({})
 
 
 def test_a_category_offset_shifts_its_scores_and_nothing_else(lying):
     sketch = draw("triangle")
     plain = {h.model_id: h.score for h in lying.search(sketch, k=4)}
-    lying.set_category_turns({}, {"Lying": 0.05})
+    lying.set_category_calibration({}, {"Lying": 0.05})
     try:
         shifted = {h.model_id: h.score for h in lying.search(sketch, k=4)}
     finally:
-        lying.set_category_turns({})
+        lying.set_category_calibration({})
     assert shifted["Lying/triangle"] == pytest.approx(plain["Lying/triangle"] + 0.05, abs=1e-6)
     assert all(shifted[m] == pytest.approx(plain[m], abs=1e-6) for m in plain if m != "Lying/triangle")
 
 
 def test_category_turns_are_checked_saved_and_refused_when_stale(lying, tmp_path):
     with pytest.raises(ValueError, match="categories the index does not hold: Ant"):
-        lying.set_category_turns({"Ant": (90,), "Lying": (90,)})
+        lying.set_category_calibration({"Ant": (90,), "Lying": (90,)})
     with pytest.raises(ValueError, match="quarter turns"):
-        lying.set_category_turns({"Lying": (30,)})
+        lying.set_category_calibration({"Lying": (30,)})
     assert lying.category_turns == {}  # nothing half set
     with pytest.raises(ValueError, match="categories the index does not hold: Gone"):
-        lying.set_category_turns({"Lying": (90,)}, {"Gone": 0.01})
+        lying.set_category_calibration({"Lying": (90,)}, {"Gone": 0.01})
     assert lying.category_turns == {} and lying.category_offsets == {}
-    lying.set_category_turns({"Lying": [270, 90]}, {"Round": 0.02})
+    lying.set_category_calibration({"Lying": [270, 90]}, {"Round": 0.02})
     try:
         lying.save(tmp_path / "idx")
         assert lying.info()["category_turns"] == {"Lying": [90, 270]}
         assert lying.info()["category_offsets"] == {"Round": 0.02}
     finally:
-        lying.set_category_turns({})
+        lying.set_category_calibration({})
     loaded = SketchIndex.load(tmp_path / "idx", descriptor_factory=_factory)
     assert loaded.category_turns == {"Lying": (90, 270)} and loaded.category_offsets == {"Round": 0.02}
     manifest = tmp_path / "idx" / "manifest.json"
@@ -228,9 +228,9 @@ def test_calibration_ranks_as_search_does(lying):
         pytest.approx(lying.search(sketches[0][0], k=4, category="Angular")[0].score, abs=1e-6)
     for turns in ({}, {"Lying": (90,)}, {"Round": (180,)}):
         right, _ = scorer.score(turns)
-        lying.set_category_turns(turns)
+        lying.set_category_calibration(turns)
         try:
             found = [lying.search(image, k=1, pooling=pooling)[0].category == c for image, c in sketches]
         finally:
-            lying.set_category_turns({})
+            lying.set_category_calibration({})
         assert list(right) == found
