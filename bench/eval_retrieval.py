@@ -479,6 +479,7 @@ def main(argv=None) -> int:
     p.add_argument("--label", help="name of this run in tables and plots")
     p.add_argument("--out", type=Path, help="results JSON")
     p.add_argument("--plots", type=Path, help="directory for PNG plots")
+    p.add_argument("--plot-stem", help="file name start of the plots (default: compare, or retrieval_<queries>)")
     p.add_argument("--compare", type=Path, nargs="+", help="plot these results JSON files together")
     p.add_argument("--parts", action="store_true", help="galif-cnn index: measure each part alone too")
     p.add_argument("--class-pooling", type=float, default=RetrievalConfig.class_pooling,
@@ -510,7 +511,7 @@ def main(argv=None) -> int:
         for r in results:
             print(table(r), "\n")
         if a.plots:
-            for path in write_plots(results, a.plots, stem="compare"):
+            for path in write_plots(results, a.plots, stem=a.plot_stem or "compare"):
                 print(f"wrote {path}")
         return 0
     if a.index is None:
@@ -539,7 +540,7 @@ def main(argv=None) -> int:
                                           if sub["mean"].get(k) is not None))
     save_results(a.out, result)
     if a.plots:
-        for path in write_plots([result], a.plots, stem=f"retrieval_{a.queries}"):
+        for path in write_plots([result], a.plots, stem=a.plot_stem or f"retrieval_{a.queries}"):
             print(f"wrote {path}")
     return 0
 

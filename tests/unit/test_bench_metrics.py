@@ -1,4 +1,5 @@
 """SHREC measures on hand-made rankings whose values are worked out by hand in the comments."""
+import json
 import math
 
 import numpy as np
@@ -170,6 +171,12 @@ def test_evaluate_on_a_fake_index(tmp_path):
     for p in paths:
         im = cv2.imread(str(p))
         assert im is not None and im.shape[0] > 100 and (im < 200).any()
+    from bench.eval_retrieval import main
+
+    (tmp_path / "r.json").write_text(json.dumps(r))
+    assert main(["--compare", str(tmp_path / "r.json"), str(tmp_path / "r.json"), "--plots", str(tmp_path / "p"),
+                 "--plot-stem", "side"]) == 0
+    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == ["side_class_nn.png", "side_pr.png"]
 
 
 def test_eval_cli_refuses_a_bad_class_pooling(capsys):
@@ -181,3 +188,6 @@ def test_eval_cli_refuses_a_bad_class_pooling(capsys):
     with pytest.raises(SystemExit):
         main(["--index", "unused", "--class-pooling-top", "0"])
     assert "class pooling top must be a positive integer" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--index", "unused", "--category-turns", "Ant"])
+    assert "expected Category:degrees" in capsys.readouterr().err
