@@ -167,3 +167,24 @@ def test_an_empty_drawn_view_scores_nothing(small_index):
     views = [image, np.full_like(image, 255)]
     out = _cosines(small_index.descriptor, views, q)
     assert out[0] == pytest.approx(1.0, abs=1e-5) and out[1] == -np.inf
+
+
+def test_calibration_sheet_draws_doodles_and_their_matched_views(small_index, tmp_path):
+    import cv2
+
+    from bench.calibration_sheet import TILE
+    from bench.calibration_sheet import main as sheet_main
+    from bench.queries import DEFAULT_QUICKDRAW
+
+    if not DEFAULT_QUICKDRAW.is_dir():
+        pytest.skip("quickdraw_dev is not on this machine")
+    small_index.set_category_calibration({"Chair": (90,)})
+    try:
+        small_index.save(tmp_path / "idx")
+    finally:
+        small_index.set_category_calibration({})
+    out = tmp_path / "sheet.png"
+    assert sheet_main(["--index", str(tmp_path / "idx"), "--classes", "Chair,Cup", "--per-class", "2",
+                       "--out", str(out)]) == 0
+    image = cv2.imread(str(out))
+    assert image.shape[:2] == (2 * (TILE + 4), 6 * (TILE + 4)) and (image < 100).any()
