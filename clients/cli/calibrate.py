@@ -33,22 +33,29 @@ def read_sketches(directory: Path) -> list:
     return out
 
 
-def run_calibrate(args) -> int:
+def calibrate_index(index_dir: Path, sketches: Path, config_path: Path | None = None, candidates: str = "90,180,270",
+                    offsets: str = "0.01,0.02,0.03", min_gain: int = 2, dry_run: bool = False) -> dict:
+    """Calibrate the index in index_dir from the sketches folder and (unless dry_run) save it; the
+    result as JSON. candidates, offsets: comma-separated, as on the command line."""
     from services.retrieval.category_calibration import calibrate_categories
     from services.retrieval.index import SketchIndex
     from services.retrieval.server import load_config
 
-    index = SketchIndex.load(args.index)
-    config = load_config(args.config)
+    index = SketchIndex.load(index_dir)
     try:
-        candidates = tuple(int(d) for d in args.candidates.split(",") if d.strip())
-        offsets = tuple(float(o) for o in args.offsets.split(",") if o.strip())
-        result = calibrate_categories(index, read_sketches(args.sketches), candidates, args.min_gain, config.pooling,
-                                      offsets)
+        result = calibrate_categories(index, read_sketches(sketches),
+                                      tuple(int(d) for d in candidates.split(",") if d.strip()), min_gain,
+                                      load_config(config_path).pooling,
+                                      tuple(float(o) for o in offsets.split(",") if o.strip()))
     except ValueError as exc:
         raise SystemExit(f"calibrate: {exc}") from None
-    if not args.dry_run:
+    if not dry_run:
         index.set_category_calibration(result.turns, result.offsets)
-        index.save(args.index)
-    print(json.dumps({**result.to_json(), "written": not args.dry_run}))
+        index.save(index_dir)
+    return {**result.to_json(), "written": not dry_run}
+
+
+def run_calibrate(args) -> int:
+    print(json.dumps(calibrate_index(args.index, args.sketches, args.config, args.candidates, args.offsets,
+                                     args.min_gain, args.dry_run)))
     return 0

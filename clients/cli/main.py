@@ -22,6 +22,12 @@ def _index_build(args) -> int:
     build_index(args.models, args.out, descriptor=args.descriptor, backend=args.backend,
                 view_set=args.view_set, workers=args.workers, config_path=args.config,
                 vocab_size=args.vocab_size, progress=not args.quiet)
+    if args.sketches is not None:  # then calibrate it, as `cloudsketch index calibrate` would
+        import json
+
+        from .calibrate import calibrate_index
+
+        print(json.dumps(calibrate_index(args.out, args.sketches, args.config)))
     return 0
 
 
@@ -87,6 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--vocab-size", type=int, default=None)
     b.add_argument("--workers", type=int, default=None, help="render processes (default: all cores)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.add_argument("--sketches", type=Path, default=None,
+                   help="folder of <Category>/<name>.png sketches: calibrate the new index with them (see calibrate)")
     b.set_defaults(func=_index_build)
     c = idx.add_parser("calibrate", help="measure from people's sketches which categories to search turned or "
                        "with an offset; writes them into the index")

@@ -188,3 +188,40 @@ def test_calibration_sheet_draws_doodles_and_their_matched_views(small_index, tm
                        "--out", str(out)]) == 0
     image = cv2.imread(str(out))
     assert image.shape[:2] == (2 * (TILE + 4), 6 * (TILE + 4)) and (image < 100).any()
+
+
+def test_index_build_calibrates_with_sketches(small_index, psb_dir, tmp_path, capsys):
+    """`cloudsketch index build --sketches DIR` builds, then calibrates the new index with the sketches
+    (here chairs drawn turned on screen, cups upright) and says what it chose."""
+    import json
+
+    import cv2
+
+    from clients.cli.main import main as cli_main
+
+    models = tmp_path / "models"
+    for cls in ("Chair", "Cup"):
+        (models / cls).mkdir(parents=True)
+        (tmp_path / "sketches" / cls).mkdir(parents=True)
+        for path in sorted((psb_dir / cls).glob("*.off"), key=lambda p: int(p.stem))[:2]:
+            shutil.copy(path, models / cls / path.name)
+    drawer = LocalDrawer(small_index)
+    try:
+        for model in small_index.models:
+            roll = 90.0 if model.category == "Chair" else 0.0
+            cameras = [small_index.view_camera(np.array(d), roll)
+                       for d in ((0.3, 0.4, 0.87), (-0.5, 0.3, 0.81), (0.9, 0.2, 0.39))]
+            for i, image in enumerate(drawer([(model.model_id, cameras)])[0]):
+                cv2.imwrite(str(tmp_path / "sketches" / model.category / f"{model.model_id.split('/')[1]}_{i}.png"),
+                            image)
+    finally:
+        drawer.close()
+    out = tmp_path / "idx"
+    assert cli_main(["index", "build", "--models", str(models), "--out", str(out), "--descriptor", "galif-bof",
+                     "--view-set", VIEWS, "--vocab-size", "64", "--workers", "1", "--quiet",
+                     "--sketches", str(tmp_path / "sketches")]) == 0
+    said = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert said["written"] and said["sketches"] == 12 and said["right_after"] >= said["right_before"]
+    built = SketchIndex.load(out)
+    assert built.category_turns == {c: tuple(d) for c, d in said["turns"].items()}
+    assert built.category_offsets == said["offsets"]
