@@ -25,7 +25,7 @@ import numpy as np
 
 from .class_pooling import ClassPooling, pooled_scores
 from .index import SketchIndex
-from .query_turns import QueryTurns, quarter_turns
+from .query_turns import MAX_OFFSET, QueryTurns, quarter_turns
 
 
 @dataclass
@@ -33,16 +33,15 @@ class CategoryCalibration:
     turns: dict[str, tuple[int, ...]]  # the category turns chosen
     offsets: dict[str, float]  # the category offsets chosen
     sketches: int  # sketches used (of the index's categories, with strokes)
-    right_before: int  # sketches whose first hit is their category, without category turns
+    right_before: int  # sketches whose first hit is their category, uncalibrated
     right_after: int  # and with the chosen ones
     steps: list[dict] = field(default_factory=list)  # each choice: category, degrees or offset, gains
     ignored: dict[str, int] = field(default_factory=dict)  # sketches left out, by why
 
     def to_json(self) -> dict:
         return {"turns": {c: list(d) for c, d in self.turns.items()}, "offsets": self.offsets,
-                "sketches": self.sketches,
-                "right_before": self.right_before, "right_after": self.right_after, "steps": self.steps,
-                "ignored": self.ignored}
+                "sketches": self.sketches, "right_before": self.right_before, "right_after": self.right_after,
+                "steps": self.steps, "ignored": self.ignored}
 
 
 def _average_precision(ranked_categories: Sequence[str], category: str) -> float:
@@ -94,9 +93,9 @@ class _Scorer:
 
 
 def calibrate_categories(index: SketchIndex, sketches: Sequence[tuple[np.ndarray, str]],
-                    candidates: Sequence[int] = (90, 180, 270), min_gain: int = 2,
-                    pooling: ClassPooling | None = None,
-                    offsets: Sequence[float] = (0.01, 0.02, 0.03)) -> CategoryCalibration:
+                         candidates: Sequence[int] = (90, 180, 270), min_gain: int = 2,
+                         pooling: ClassPooling | None = None,
+                         offsets: Sequence[float] = (0.01, 0.02, 0.03)) -> CategoryCalibration:
     """The category turns and offsets that `sketches` ((image, category) pairs) say the index needs
     (see the module); offsets: the ones to try (() for turns only).
 
@@ -106,7 +105,8 @@ def calibrate_categories(index: SketchIndex, sketches: Sequence[tuple[np.ndarray
         raise ValueError(f"calibration candidates must be turns other than 0, got {candidates}")
     if not isinstance(min_gain, (int, np.integer)) or min_gain < 1:
         raise ValueError(f"min_gain must be a positive number of sketches, got {min_gain!r}")
-    QueryTurns((0,), 0.0, offsets=tuple((str(i), o) for i, o in enumerate(offsets)))  # in range, or ValueError
+    if any(not -MAX_OFFSET <= o <= MAX_OFFSET for o in offsets):
+        raise ValueError(f"calibration offsets must be in [-{MAX_OFFSET}, {MAX_OFFSET}], got {tuple(offsets)}")
     scorer = _Scorer(index, sketches, (0, *sorted(candidates)), pooling)
     if not scorer.labels:
         raise ValueError("no sketch of a category the index holds (with strokes) to calibrate with")

@@ -155,7 +155,7 @@ def test_calibration_finds_an_offset_for_a_category_drawn_unlike_its_models(lyin
 
 
 @pytest.mark.parametrize("kw,message", [({"candidates": (0, 90)}, "other than 0"), ({"candidates": (45,)}, "quarter"),
-                                        ({"min_gain": 0}, "min_gain"), ({"offsets": (0.5,)}, "offset must be in")])
+                                        ({"min_gain": 0}, "min_gain"), ({"offsets": (0.5,)}, "offsets must be in")])
 def test_calibration_refuses_bad_settings(lying, kw, message):
     with pytest.raises(ValueError, match=message):
         calibrate_categories(lying, _sketches(), **kw)
