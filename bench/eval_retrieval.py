@@ -11,7 +11,8 @@ score is its best view's, blended with its category's as the retrieval service d
 searched as drawn and turned by the service's query turns (--turns, services.retrieval.query_turns;
 --turns 0 for the sketch as drawn only), and the top models re-scored at views drawn around the
 sketch's (--refine-top, services.retrieval.view_refinement; 0: off), drawn in-process from the
-meshes the index's catalog names. Prints a table
+meshes the index's catalog names, with the index's category calibration (--category-turns;
+'cv' measures a calibration honestly: each half of the doodles calibrated on the other). Prints a table
 (means over queries, per-class NN) and writes JSON with the measures, per-class figures, the
 precision-recall curve, timings, every query's outcome, and the command, data, seed and machine.
 Plots (precision-recall curves, per-class NN bars) are PNGs drawn with OpenCV (matplotlib is not a
@@ -521,6 +522,8 @@ def main(argv=None) -> int:
         turns = QueryTurns(tuple(float(d) for d in a.turns.split(",") if d.strip()), a.turn_penalty)
         refinement = ViewRefinement(a.refine_top, a.refine_ring, a.refine_ring_deg)
         category_turns = parse_category_turns(a.category_turns)
+        if category_turns == "cv" and a.queries != "human":
+            raise ValueError("--category-turns cv needs labelled human sketches (--queries human)")
     except ValueError as exc:
         p.error(str(exc))
     result = run(a.index, a.queries, a.models, a.quickdraw, a.seed, a.per_model, progress=not a.quiet, parts=a.parts,

@@ -191,3 +191,6 @@ def test_eval_cli_refuses_a_bad_class_pooling(capsys):
     with pytest.raises(SystemExit):
         main(["--index", "unused", "--category-turns", "Ant"])
     assert "expected Category:degrees" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--index", "unused", "--queries", "synthetic", "--category-turns", "cv"])
+    assert "needs labelled human sketches" in capsys.readouterr().err
