@@ -33,20 +33,24 @@ def read_sketches(directory: Path) -> list:
     return out
 
 
-def calibrate_index(index_dir: Path, sketches: Path, config_path: Path | None = None, candidates: str = "90,180,270",
-                    offsets: str = "0.01,0.02,0.03", min_gain: int = 2, dry_run: bool = False) -> dict:
+def _numbers(text: str | None, kind, default: tuple) -> tuple:
+    return default if text is None else tuple(kind(x) for x in text.split(",") if x.strip())
+
+
+def calibrate_index(index_dir: Path, sketches: Path, config_path: Path | None = None, candidates: str | None = None,
+                    offsets: str | None = None, min_gain: int | None = None, dry_run: bool = False) -> dict:
     """Calibrate the index in index_dir from the sketches folder and (unless dry_run) save it; the
-    result as JSON. candidates, offsets: comma-separated, as on the command line."""
-    from services.retrieval.category_calibration import calibrate_categories
+    result as JSON. candidates, offsets: comma-separated, as on the command line; None: the defaults."""
+    from services.retrieval import category_calibration as cc
     from services.retrieval.index import SketchIndex
     from services.retrieval.server import load_config
 
     index = SketchIndex.load(index_dir)
     try:
-        result = calibrate_categories(index, read_sketches(sketches),
-                                      tuple(int(d) for d in candidates.split(",") if d.strip()), min_gain,
-                                      load_config(config_path).pooling,
-                                      tuple(float(o) for o in offsets.split(",") if o.strip()))
+        result = cc.calibrate_categories(
+            index, read_sketches(sketches), _numbers(candidates, int, cc.TURNS_TRIED),
+            cc.MIN_GAIN if min_gain is None else min_gain, load_config(config_path).pooling,
+            _numbers(offsets, float, cc.OFFSETS_TRIED))
     except ValueError as exc:
         raise SystemExit(f"calibrate: {exc}") from None
     if not dry_run:

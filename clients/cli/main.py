@@ -100,9 +100,11 @@ def build_parser() -> argparse.ArgumentParser:
                        "with an offset; writes them into the index")
     c.add_argument("--index", type=Path, required=True, help="index directory (updated unless --dry-run)")
     c.add_argument("--sketches", type=Path, required=True, help="folder of <Category>/<name>.png sketches")
-    c.add_argument("--candidates", default="90,180,270", help="quarter turns to try (degrees, comma-separated)")
-    c.add_argument("--offsets", default="0.01,0.02,0.03", help="category offsets to try (comma-separated; '' for none)")
-    c.add_argument("--min-gain", type=int, default=2,
+    c.add_argument("--candidates", default=None, help="quarter turns to try (degrees, comma-separated; "
+                   "default 90,180,270)")
+    c.add_argument("--offsets", default=None, help="category offsets to try (comma-separated; default "
+                   "0.01,0.02,0.03; '' for none)")
+    c.add_argument("--min-gain", type=int, default=None,
                    help="sketches of its category a change must put right (default 2)")
     c.add_argument("--dry-run", action="store_true", help="print the result, leave the index as it is")
     c.set_defaults(func=_calibrate)

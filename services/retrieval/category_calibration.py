@@ -27,6 +27,10 @@ from .class_pooling import ClassPooling, pooled_scores
 from .index import SketchIndex
 from .query_turns import MAX_OFFSET, QueryTurns, quarter_turns
 
+TURNS_TRIED = (90, 180, 270)
+OFFSETS_TRIED = (0.01, 0.02, 0.03)  # larger ones overfit PSB's doodles (BENCHMARKS.md)
+MIN_GAIN = 2  # sketches of its own category a change must put right
+
 
 @dataclass
 class CategoryCalibration:
@@ -93,9 +97,9 @@ class _Scorer:
 
 
 def calibrate_categories(index: SketchIndex, sketches: Sequence[tuple[np.ndarray, str]],
-                         candidates: Sequence[int] = (90, 180, 270), min_gain: int = 2,
+                         candidates: Sequence[int] = TURNS_TRIED, min_gain: int = MIN_GAIN,
                          pooling: ClassPooling | None = None,
-                         offsets: Sequence[float] = (0.01, 0.02, 0.03)) -> CategoryCalibration:
+                         offsets: Sequence[float] = OFFSETS_TRIED) -> CategoryCalibration:
     """The category turns and offsets that `sketches` ((image, category) pairs) say the index needs
     (see the module); offsets: the ones to try (() for turns only).
 
