@@ -244,14 +244,21 @@ class SketchIndex:
         grouped by model. category restricts to one category (exact, case-sensitive). pooling
         blends each model's score with its category's (services.retrieval.class_pooling); hits
         then carry the blended scores. It has no effect within one category. turns: also search
-        the sketch turned (services.retrieval.query_turns); a view's score is its best turn's.
+        the sketch turned (services.retrieval.query_turns); a view's score is its best turn's. The
+        index's category turns and offsets (category calibration) always apply.
         """
         self._check_query(k, category, views_per_model)
         turns = self.turns_for(turns)
         if not turns.active:
             return self.search_vector(self.descriptor.compute(sketch), k, category, views_per_model, pooling)
-        vectors = np.stack([self.descriptor.compute(t) for t in turns.turned(sketch)]).astype(np.float32)
-        return self.search_turned(vectors, turns, k, category, views_per_model, pooling)
+        return self.search_turned(self.turned_vectors(sketch, turns), turns, k, category, views_per_model, pooling)
+
+    def turned_vectors(self, sketch: np.ndarray, turns: QueryTurns, as_drawn: np.ndarray | None = None) -> np.ndarray:
+        """(T, dim): the sketch's vector at each of turns.all_degrees; as_drawn: its unturned vector if
+        already computed."""
+        turned = turns.turned(sketch)
+        first = self.descriptor.compute(turned[0]) if as_drawn is None else as_drawn
+        return np.stack([first] + [self.descriptor.compute(t) for t in turned[1:]]).astype(np.float32)
 
     def search_turned(self, vectors: np.ndarray, turns: QueryTurns, k: int = 10, category: str | None = None,
                       views_per_model: int = 1, pooling: ClassPooling | None = None) -> list[Hit]:
@@ -302,6 +309,8 @@ class SketchIndex:
 
     def search_vector(self, vector: np.ndarray, k: int = 10, category: str | None = None,
                       views_per_model: int = 1, pooling: ClassPooling | None = None) -> list[Hit]:
+        """search by the sketch's vector, by plain cosine: no turns, no category calibration (search
+        and search_turned apply those)."""
         self._check_query(k, category, views_per_model)
         q = np.asarray(vector, dtype=np.float32).reshape(1, -1)
         with self._lock:

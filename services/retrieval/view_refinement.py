@@ -78,8 +78,8 @@ def search(index: SketchIndex, sketch: np.ndarray, k: int, category: str | None,
     turns = index.turns_for(turns)
     query = index.descriptor.compute(sketch)  # once: the search (unturned) and the refinement share it
     if turns.active:
-        vectors = [query] + [index.descriptor.compute(t) for t in turns.turned(sketch)[1:]]
-        hits = index.search_turned(np.stack(vectors).astype(np.float32), turns, wanted, category, pooling=pooling)
+        hits = index.search_turned(index.turned_vectors(sketch, turns, as_drawn=query), turns, wanted, category,
+                                   pooling=pooling)
     else:
         hits = index.search_vector(query, wanted, category, pooling=pooling)
     weight = pooling.weight if pooling is not None and pooling.active and not category else 0.0
