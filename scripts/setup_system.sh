@@ -4,10 +4,14 @@
 # Installed with apt when run as root.
 set -euo pipefail
 PKGS=(libegl1 libgl1 libegl-mesa0 libosmesa6 libusb-1.0-0 libgomp1 redis-server)
-# Qt's own libraries, for the desktop client and its offscreen tests.
-QT_PKGS=(libxkbcommon0 libfontconfig1 libglib2.0-0 libdbus-1-3)
+# Qt's own libraries, for the desktop client and its offscreen tests; the xcb ones are what a
+# start on an X desktop needs besides (Qt's xcb platform plugin will not load without them).
+QT_PKGS=(libxkbcommon0 libfontconfig1 libglib2.0-0 libdbus-1-3 libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1)
+# The README's screenshots are made from a real X window (scripts/qt_screenshots.py): a virtual
+# X server, a driver for its mouse and keys, and ImageMagick's `import` to capture the screen.
+SCREENSHOT_PKGS=(xvfb xdotool imagemagick)
 missing=()
-for p in "${PKGS[@]}" "${QT_PKGS[@]}"; do
+for p in "${PKGS[@]}" "${QT_PKGS[@]}" "${SCREENSHOT_PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
 [ ${#missing[@]} -eq 0 ] && exit 0

@@ -14,6 +14,7 @@ from a CA and certificate kept in DIR (made there when absent).
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import fcntl
 import importlib
 import logging
@@ -22,6 +23,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -32,6 +34,7 @@ from services.core.defaults import LOOPBACK
 log = logging.getLogger("cloudsketch.up")
 
 ORDER = ("render", "retrieval", "align", "session")
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 def free_port() -> int:
@@ -59,6 +62,15 @@ def _locked(directory: Path):
                 "stop it or give --redis-dir another directory"
             ) from None
         yield directory
+
+
+def die_with_parent() -> None:
+    """In a child before exec (Linux): the kernel sends it SIGTERM when the thread that started it
+    ends, so a parent killed outright (SIGKILL, a crash) leaves no private server behind. Elsewhere
+    nothing: the parent's own SIGTERM handling stops the child on the way out."""
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 @contextlib.contextmanager
@@ -90,6 +102,7 @@ def private_redis(data_dir: Path | None = None, binary: str = "redis-server"):
             ],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
+            preexec_fn=die_with_parent,
         )
         url = f"redis://{LOOPBACK}:{port}/0"
         try:

@@ -8,12 +8,15 @@ actions to steps and results to widgets.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import getpass
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
-from PySide6.QtCore import Qt
+from PySide6.QtCore import QEvent, QObject, Qt, QTimer
 from PySide6.QtGui import QAction, QActionGroup, QKeySequence
 from PySide6.QtWidgets import (
     QApplication,
@@ -24,6 +27,7 @@ from PySide6.QtWidgets import (
     QInputDialog,
     QLabel,
     QMainWindow,
+    QMessageBox,
     QProgressBar,
     QPushButton,
     QSpinBox,
@@ -33,17 +37,22 @@ from PySide6.QtWidgets import (
 )
 
 from . import add_arguments
-from .camera_control import OrbitCamera
+from .camera_control import ROLL_STEP, UP_AXES, OrbitCamera, auto_up_axis
 from .canvas import BRUSH, ERASER, VIEW, Canvas
 from .cloud_io import FILE_FILTER
+from .help_sheet import ShortcutSheet
 from .panels import HistoryList, HitStrip, ModelInfo
-from .settings import ASK, PIN, Settings
+from .settings import ASK, AUTO, PIN, Settings
+from .sketch_check import sketch_problem
 from .sketch_layer import SketchLayer
 from .workers import CancellableSessionClient, Runner
 from .workflow import EXPORT_FORMATS, Workflow
 
 EXPORT_FILTER = "Wavefront OBJ (*.obj);;Stanford PLY (*.ply);;glTF binary (*.glb)"
 CALL_TIMEOUT_S = 120.0
+TOOL_PANEL_WIDTH = 96  # fixed: the panel never follows its buttons' text, so the canvas never moves
+HITS_LABEL = "Hits by sketch similarity (click one to align it to the cloud)"
+FUSED_LABEL = "Hits by similarity fused with ICP fit to the cloud, so not in score order (click one to align it)"
 
 
 def _fill(container, actions) -> None:
@@ -55,12 +64,24 @@ def _fill(container, actions) -> None:
             container.addAction(act)
 
 
+def _unique_path(path: Path) -> Path:
+    """path, or path with -2, -3 ... before its suffix: a name that no file has yet."""
+    n = 2
+    candidate = path
+    while candidate.exists():
+        candidate = path.with_name(f"{path.stem}-{n}{path.suffix}")
+        n += 1
+    return candidate
+
+
 class ErrorBanner(QFrame):
-    """A failed call's message above the canvas, until dismissed or the next call: never modal,
-    so an error cannot block the window (or a test)."""
+    """A failed call's message over the top of the canvas, until dismissed or the next call: never
+    modal, so an error cannot block the window (or a test), and floating over the canvas rather
+    than in the layout, so showing it never moves the canvas under the pen."""
 
     def __init__(self, parent=None):
         super().__init__(parent)
+        self.setAutoFillBackground(True)
         self.setStyleSheet("ErrorBanner { background: #fde2e1; border: 1px solid #e0a09c; }")
         row = QHBoxLayout(self)
         row.setContentsMargins(8, 4, 8, 4)
@@ -75,7 +96,30 @@ class ErrorBanner(QFrame):
 
     def show_message(self, text: str) -> None:
         self.label.setText(text)
+        self.place()
         self.show()
+        self.raise_()
+
+    def place(self) -> None:
+        host = self.parentWidget()
+        if host is not None:
+            width = max(100, host.width() - 16)
+            self.setGeometry(8, 8, width, self.heightForWidth(width) if self.hasHeightForWidth() else 0)
+            self.adjustSize()
+            self.setFixedWidth(width)
+
+
+class _FollowResize(QObject):
+    """Keeps the banner across the canvas's top when the canvas is resized."""
+
+    def __init__(self, banner: ErrorBanner):
+        super().__init__(banner)
+        self.banner = banner
+
+    def eventFilter(self, obj, event):
+        if event.type() == QEvent.Type.Resize and self.banner.isVisible():
+            self.banner.place()
+        return False
 
 
 class MainWindow(QMainWindow):
@@ -94,14 +138,20 @@ class MainWindow(QMainWindow):
             mesh_samples=self.settings.mesh_sample_points,
             parent=self,
         )
-        self.banner = ErrorBanner()
+        self.banner = ErrorBanner(self.canvas)
+        self.canvas.installEventFilter(_FollowResize(self.banner))
+        self.hits_label = QLabel(HITS_LABEL)
         self.hit_strip = HitStrip()
         self.history = HistoryList()
         self.info = ModelInfo()
         self.camera_label = QLabel()
         self.progress = QProgressBar()
+        self.stage_label = QLabel()
         self.cancel_button = QPushButton("Cancel")
+        self.confirm = self._confirm_dialog  # replaceable (tests)
         self._chosen_hit = -1
+        self._exported: tuple[int, str] | None = None  # (iteration, model) last exported
+        self._sheet: ShortcutSheet | None = None
         self._build_layout()
         self._build_actions()
         self._connect()
@@ -116,9 +166,8 @@ class MainWindow(QMainWindow):
         central = QWidget()
         col = QVBoxLayout(central)
         col.setContentsMargins(4, 4, 4, 4)
-        col.addWidget(self.banner)
         col.addWidget(self.canvas, 1)
-        col.addWidget(QLabel("Hits (click one to align it to the cloud)"))
+        col.addWidget(self.hits_label)
         col.addWidget(self.hit_strip)
         self.setCentralWidget(central)
         side = QWidget()
@@ -133,9 +182,11 @@ class MainWindow(QMainWindow):
         self.progress.setRange(0, 0)  # busy mode: no percentage, just motion
         self.progress.setMaximumWidth(140)
         self.progress.hide()
+        self.stage_label.hide()
         self.cancel_button.hide()
         self.camera_label.setStyleSheet("font-family: monospace;")
         bar = self.statusBar()
+        bar.addPermanentWidget(self.stage_label)
         bar.addPermanentWidget(self.progress)
         bar.addPermanentWidget(self.cancel_button)
         bar.addPermanentWidget(self.camera_label)
@@ -177,14 +228,38 @@ class MainWindow(QMainWindow):
             "Replace the sketch with the aligned model's contours, to edit",
         )
         self.act_cancel = a("Cancel", self.runner.cancel, "Esc", "Cancel the running call")
-        self.act_undo = self.sketch.undo_stack.createUndoAction(self, "&Undo")
-        self.act_undo.setShortcut(QKeySequence.StandardKey.Undo)
-        self.act_redo = self.sketch.undo_stack.createRedoAction(self, "&Redo")
-        self.act_redo.setShortcuts([QKeySequence.StandardKey.Redo, QKeySequence("Ctrl+Shift+Z")])
-        for act in (self.act_undo, self.act_redo):
-            self.addAction(act)
+        # Undo and Redo keep their text (what they would undo goes in the tooltip), so the tool
+        # panel's buttons keep their width; each key sequence is bound once (a key bound twice is
+        # ambiguous to Qt, and then does nothing).
+        stack = self.sketch.undo_stack
+        self.act_undo = a("&Undo", stack.undo, None, "Undo the last sketch edit")
+        self.act_undo.setShortcuts(_keys("Ctrl+Z"))
+        self.act_redo = a("&Redo", stack.redo, None, "Redo the sketch edit undone last")
+        self.act_redo.setShortcuts(_keys("Ctrl+Shift+Z", "Ctrl+Y"))
+        stack.canUndoChanged.connect(self.act_undo.setEnabled)
+        stack.canRedoChanged.connect(self.act_redo.setEnabled)
+        stack.undoTextChanged.connect(lambda t: self._tip(self.act_undo, f"Undo {t}" if t else "Undo"))
+        stack.redoTextChanged.connect(lambda t: self._tip(self.act_redo, f"Redo {t}" if t else "Redo"))
+        self.act_undo.setEnabled(False)
+        self.act_redo.setEnabled(False)
         self.act_clear = a("C&lear sketch", self.sketch.clear, "Ctrl+Delete", "Remove every stroke (undoable)")
         self.act_reset = a("Reset &view", self.canvas.reset_view, "Home", "Back to the front view")
+        self.act_front = a("&Front view", lambda: self.canvas.preset_view("front"), "1", "Look from the front, level")
+        self.act_side = a("&Side view", lambda: self.canvas.preset_view("side"), "3", "Look from the right side, level")
+        self.act_top = a("&Top view", lambda: self.canvas.preset_view("top"), "7", "Look down the up axis")
+        self.act_roll_left = a(
+            "Roll &left", lambda: self.canvas.roll(ROLL_STEP), "[", f"Turn the picture {ROLL_STEP:g}° anticlockwise"
+        )
+        self.act_roll_right = a(
+            "Roll &right", lambda: self.canvas.roll(-ROLL_STEP), "]", f"Turn the picture {ROLL_STEP:g}° clockwise"
+        )
+        ups = QActionGroup(self)
+        self.up_actions = {}
+        for axis in (AUTO, *UP_AXES):
+            text = "Auto (the cloud's longest principal axis)" if axis == AUTO else f"{axis.upper()} up"
+            act = a(text, lambda on, axis=axis: on and self.set_up_axis(axis), None, "", True, axis == AUTO)
+            ups.addAction(act)
+            self.up_actions[axis] = act
         self.act_sketch_view = a(
             "&Back to sketch view",
             self.canvas.back_to_sketch_view,
@@ -215,16 +290,34 @@ class MainWindow(QMainWindow):
         self.eraser_spin = self._spin(2, 120, self.settings.eraser_size, "Eraser size (px)")
         self.canvas.brush_size, self.canvas.eraser_size = self.brush_spin.value(), self.eraser_spin.value()
 
+        self.act_shortcuts = a("&Shortcuts", self.show_shortcuts, QKeySequence.StandardKey.HelpContents)
         menus = {
             "&File": (self.act_import, self.act_export, None, self.act_quit),
             "&Edit": (self.act_undo, self.act_redo, self.act_clear),
-            "&View": (self.act_reset, self.act_sketch_view, None, self.act_axes, self.act_cloud, self.act_model),
+            "&View": (
+                self.act_reset,
+                self.act_front,
+                self.act_side,
+                self.act_top,
+                self.act_roll_left,
+                self.act_roll_right,
+                self.act_sketch_view,
+                None,
+                self.act_axes,
+                self.act_cloud,
+                self.act_model,
+            ),
             "&Sketch": (self.act_view, self.act_brush, self.act_eraser),
             "&Model": (self.act_retrieve, self.act_align, self.act_contours, None, self.act_cancel),
             "Se&ttings": (self.act_server, self.act_ask),
+            "&Help": (self.act_shortcuts,),
         }
+        self.menus = list(menus.items())
         for title, acts in menus.items():
-            _fill(self.menuBar().addMenu(title), acts)
+            menu = self.menuBar().addMenu(title)
+            _fill(menu, acts)
+            if title == "Se&ttings":
+                _fill(menu.addMenu("&Up axis"), self.up_actions.values())
         main = self.addToolBar("Model")
         main.setObjectName("model-toolbar")
         _fill(
@@ -247,6 +340,8 @@ class MainWindow(QMainWindow):
         tools = QToolBar("Sketch")  # on the left, as drawing tools' palettes are
         tools.setObjectName("sketch-toolbar")
         tools.setOrientation(Qt.Orientation.Vertical)
+        tools.setFixedWidth(TOOL_PANEL_WIDTH)
+        tools.setMovable(False)
         self.addToolBar(Qt.ToolBarArea.LeftToolBarArea, tools)
         _fill(tools, (self.act_view, self.act_brush, self.act_eraser))
         for widget in (QLabel("brush"), self.brush_spin, QLabel("eraser"), self.eraser_spin):
@@ -260,6 +355,12 @@ class MainWindow(QMainWindow):
             self.act_contours,
             self.act_server,
         )
+
+    @staticmethod
+    def _tip(act: QAction, text: str) -> None:
+        keys = act.shortcut().toString()
+        act.setToolTip(f"{text} ({keys})" if keys else text)
+        act.setStatusTip(text)
 
     def _spin(self, lo: int, hi: int, value: int, tip: str) -> QSpinBox:
         spin = QSpinBox()
@@ -281,8 +382,14 @@ class MainWindow(QMainWindow):
         self.eraser_spin.valueChanged.connect(self._set_eraser)
         self.cancel_button.clicked.connect(self.runner.cancel)
         self.runner.busy_changed.connect(self._on_busy)
+        self.runner.stage_changed.connect(self.stage_label.setText)
         self.runner.failed.connect(self._on_failed)
         self.runner.cancelled.connect(lambda label: self.statusBar().showMessage(f"Cancelled: {label}", 8000))
+        self.runner.too_late.connect(
+            lambda label: self.statusBar().showMessage(
+                f"Too late to cancel {label}: the server has done it; its result is shown", 10000
+            )
+        )
         self.hit_strip.chosen.connect(self.choose)
         self.history.revert_requested.connect(self.revert)
         w.session_changed.connect(self._on_session)
@@ -291,11 +398,7 @@ class MainWindow(QMainWindow):
         w.aligned.connect(self._on_aligned)
         w.contours_ready.connect(self._on_contours)
         w.iterations_ready.connect(self._on_iterations)
-        w.exported.connect(
-            lambda path, model: self.statusBar().showMessage(
-                f"Exported {model} to {path} (in the cloud's coordinates and units)", 15000
-            )
-        )
+        w.exported.connect(self._on_exported)
 
     def _restore(self) -> None:
         geometry, state = self.settings.geometry(), self.settings.window_state()
@@ -318,6 +421,15 @@ class MainWindow(QMainWindow):
         self.canvas.update()
         self.settings.eraser_size = value
 
+    def set_up_axis(self, axis: str) -> None:
+        """AUTO: from the cloud's principal axes (again at every import); else that axis, kept."""
+        self.settings.up_axis = axis
+        self.up_actions[axis].setChecked(True)
+        chosen = auto_up_axis(self.canvas.cloud) if axis == AUTO else axis
+        if chosen != self.canvas.orbit.up_axis:
+            self.canvas.set_up_axis(chosen)
+            self.statusBar().showMessage(f"Up axis {chosen.upper()}: the view turns about it", 8000)
+
     def _set_pin_policy(self, ask: bool) -> None:
         self.canvas.pin_policy = ASK if ask else PIN
         self.settings.pin_policy = self.canvas.pin_policy
@@ -331,7 +443,7 @@ class MainWindow(QMainWindow):
             act.setEnabled(not busy)
         w = self.workflow
         has_session = w.session_id is not None
-        self.act_retrieve.setEnabled(not busy and not self.sketch.is_empty())
+        self.act_retrieve.setEnabled(not busy)  # an empty or too small sketch: retrieve() says why
         self.act_align.setEnabled(not busy and bool(w.hits.get(w.current)))
         chosen = w.current in w.alignments and bool(w.alignments[w.current].model_id)
         self.act_contours.setEnabled(not busy and chosen)
@@ -342,6 +454,8 @@ class MainWindow(QMainWindow):
 
     def _on_busy(self, busy: bool, label: str) -> None:
         self.progress.setVisible(busy)
+        self.stage_label.setVisible(busy)
+        self.stage_label.setText("")
         self.cancel_button.setVisible(busy)
         if busy:
             self.banner.hide()
@@ -355,8 +469,52 @@ class MainWindow(QMainWindow):
     def show_error(self, message: str) -> None:
         self.banner.show_message(message)
 
+    def _confirm_dialog(self, title: str, text: str, yes: str) -> bool:
+        box = QMessageBox(QMessageBox.Icon.Question, title, text, parent=self)
+        go = box.addButton(yes, QMessageBox.ButtonRole.AcceptRole)
+        box.addButton(QMessageBox.StandardButton.Cancel)
+        box.exec()
+        return box.clickedButton() is go
+
+    def show_shortcuts(self) -> ShortcutSheet:
+        if self._sheet is not None:  # made afresh: action texts change ("Retrieve again")
+            self._sheet.close()
+            self._sheet.deleteLater()
+        self._sheet = ShortcutSheet(self.menus, self)
+        self._sheet.show()
+        self._sheet.raise_()
+        return self._sheet
+
+    # --- what would be lost -----------------------------------------------------------------------
+    def _sketch_unretrieved(self) -> bool:
+        w = self.workflow
+        return not self.sketch.is_empty() and w.sketches.get(w.current) != self.sketch.state
+
+    def _model_unexported(self) -> bool:
+        a = self.workflow.alignments.get(self.workflow.current)
+        return bool(a and a.model_id) and self._exported != (a.iteration, a.model_id)
+
+    def unsaved_work(self, with_session: bool = False) -> str:
+        """What leaving would lose, in words ("" when nothing); with_session: leaving the session too."""
+        parts = []
+        if self._model_unexported():
+            parts.append("an aligned model that is not exported")
+        if self._sketch_unretrieved():
+            parts.append("a sketch not retrieved with")
+        if with_session and self.workflow.iteration_count and not parts:
+            parts.append(f"a session of {self.workflow.iteration_count} iterations")
+        return " and ".join(parts)
+
     # --- the loop -------------------------------------------------------------------------------
     def import_cloud(self, path: str | None = None) -> bool:
+        """A new cloud starts a new session: the old session, its sketch and its view are left."""
+        work = self.unsaved_work(with_session=True)
+        if work and not self.confirm(
+            "Replace the session?",
+            f"Importing another cloud starts a new session and clears the sketch; this one has {work}.",
+            "Import and replace",
+        ):
+            return False
         if path is None:
             path, _ = QFileDialog.getOpenFileName(self, "Import point cloud", self.settings.last_folder, FILE_FILTER)
             if not path:
@@ -365,10 +523,22 @@ class MainWindow(QMainWindow):
         return self.workflow.import_cloud(Path(path))
 
     def retrieve(self) -> bool:
-        if self.sketch.is_empty():
-            self.show_error("Draw a sketch first: choose the Brush (B) and outline the object over the cloud.")
+        problem = sketch_problem(self.sketch.state)
+        if problem:
+            self.show_error(problem)
             return False
-        return self.workflow.retrieve(self.sketch.view, self.sketch.to_proto(), self.canvas.sketch_seconds)
+        w = self.workflow
+        if w.current in w.hits and w.sketches.get(w.current) == self.sketch.state:
+            # The same sketch again would only add a duplicate iteration with the same hits.
+            self._on_hits(w.current, w.hits[w.current])
+            self.statusBar().showMessage(
+                f"The sketch has not changed since iteration #{w.current}: its hits are shown "
+                "(change the sketch to retrieve again)",
+                10000,
+            )
+            return False
+        self.banner.hide()
+        return w.retrieve(self.sketch.view, self.sketch.to_proto(), self.canvas.sketch_seconds, self.sketch.state)
 
     def choose(self, hit_index: int) -> bool:
         self._chosen_hit = hit_index
@@ -386,7 +556,9 @@ class MainWindow(QMainWindow):
 
     def export_model(self, path: str | None = None) -> bool:
         if path is None:
-            start = str(Path(self.settings.last_folder) / "model.obj")
+            a = self.workflow.alignments.get(self.workflow.current)
+            name = (a.model_id.replace("/", "_") if a and a.model_id else "model") + ".obj"
+            start = str(_unique_path(Path(self.settings.last_folder) / name))  # never an existing file
             path, chosen_filter = QFileDialog.getSaveFileName(self, "Export model", start, EXPORT_FILTER)
             if not path:
                 return False
@@ -423,26 +595,60 @@ class MainWindow(QMainWindow):
         self._update_actions()
 
     def _on_cloud(self, points, description: str) -> None:
+        # Nothing of the old cloud carries over: its sketch (and the view it is pinned to), its
+        # model, its hits. The view starts at the front about the new cloud's up axis.
+        self.sketch.reset()
+        self.canvas.sketch_seconds = 0.0
         self.canvas.set_cloud(points)
         self.canvas.set_model_points(None)
         self.canvas.set_overlay(None, None)
-        self.canvas.set_orbit(OrbitCamera())
+        axis = self.settings.up_axis
+        up = auto_up_axis(points) if axis == AUTO else axis
+        self.canvas.set_orbit(OrbitCamera(up_axis=up))
         self.hit_strip.clear()
+        self.hits_label.setText(HITS_LABEL)
         self.history.clear()
         self.info.set_alignment()
         self.info.iteration.setText("-")
+        self._exported = None
+        self.act_retrieve.setText("&Retrieve")
         self.statusBar().showMessage(
-            f"Imported {description}; turn it to a view that shows its shape, then sketch", 10000
+            f"Imported {description}; up axis {up.upper()} ({'from its principal axes' if axis == AUTO else 'set'}). "
+            "Turn it to a view that shows its shape (1 front, 3 side, 7 top), then sketch",
+            10000,
         )
 
     def _on_hits(self, iteration: int, hits) -> None:
         self.hit_strip.set_hits(hits)
+        fused = any(h.fit_error > 0 for h in hits)
+        self.hits_label.setText(FUSED_LABEL if fused else HITS_LABEL)
         self.canvas.sketch_seconds = 0.0
         self.info.iteration.setText(str(iteration))
+        if iteration not in self.workflow.alignments:  # nothing chosen here yet: no model from before
+            self.info.set_alignment()
+            self.canvas.set_overlay(None, None)
+            self.canvas.set_model_points(None)
         self.statusBar().showMessage(f"{len(hits)} hits; click one to align it to the cloud", 10000)
         self._update_actions()
 
+    def _restore_sketch(self, iteration: int) -> bool:
+        """After a revert: that iteration's sketch, to edit again (undoable)."""
+        state = self.workflow.sketches.get(iteration)
+        if state is None or state == self.sketch.state:
+            return False
+        self.sketch.replace(state.strokes, state.view, f"go back to #{iteration}")
+        return True
+
     def _on_aligned(self, a) -> None:
+        if a.reverted:
+            restored = self._restore_sketch(a.iteration)
+        self._show_alignment(a)
+        if a.reverted:
+            what = f"{a.model_id}: fitness {a.fitness:.3f}, RMSE {a.rmse:.4f}" if a.model_id else "no model chosen"
+            sketch = "its sketch is back (Undo returns to yours)" if restored else "the sketch is unchanged"
+            self.statusBar().showMessage(f"Reverted to #{a.iteration} ({what}); {sketch}", 10000)
+
+    def _show_alignment(self, a) -> None:
         self.info.iteration.setText(str(a.iteration))
         if not a.model_id:
             self.info.set_alignment()
@@ -457,6 +663,10 @@ class MainWindow(QMainWindow):
             self.canvas.set_orbit(a.view.orbit)
         self.statusBar().showMessage(f"Aligned {a.model_id}: fitness {a.fitness:.3f}, RMSE {a.rmse:.4f}", 10000)
         self._update_actions()
+
+    def _on_exported(self, path: str, model: str) -> None:
+        self._exported = (self.workflow.current, model)
+        self.statusBar().showMessage(f"Exported {model} to {path} (in the cloud's coordinates and units)", 15000)
 
     def _on_contours(self, strokes, view) -> None:
         self.sketch.replace(strokes, view, "extract contours")
@@ -474,12 +684,54 @@ class MainWindow(QMainWindow):
 
     # --- lifetime -------------------------------------------------------------------------------
     def closeEvent(self, event) -> None:
+        work = self.unsaved_work()
+        if work and not self.confirm("Quit?", f"Quitting leaves {work}.", "Quit"):
+            event.ignore()
+            return
         self.settings.save_window(self.saveGeometry(), self.saveState())
-        self.runner.cancel()
-        self.runner.wait(3000)
+        self.runner.cancel()  # the call is cancelled on the wire: nothing to wait for but the thread
+        self.runner.wait(1000)
         if self.workflow.client is not None:
             self.workflow.client.close()
         super().closeEvent(event)
+
+
+def _keys(*keys: str) -> list[QKeySequence]:
+    """Explicit sequences, not the platform's standard keys: those differ by platform and may
+    repeat one given here, and a sequence bound twice is ambiguous to Qt (and then does nothing)."""
+    return [QKeySequence(k) for k in keys]
+
+
+@contextlib.contextmanager
+def quit_on_sigterm(app: QApplication):
+    """SIGTERM (and SIGINT) end the event loop like closing the window, so what run() started
+    (the embedded services, their private Redis) is stopped on the way out; before the loop runs
+    (the services starting) they raise SystemExit, which unwinds the same way. Python runs its
+    signal handlers only between bytecodes, so a timer hands it the thread now and then."""
+    looping = []
+    QTimer.singleShot(0, lambda: looping.append(True))  # runs once exec() has started
+
+    def stop(signum, _frame):
+        if not looping:
+            raise SystemExit(128 + signum)
+        for w in QApplication.topLevelWidgets():
+            if isinstance(w, MainWindow):
+                w.confirm = lambda *a: True  # a signal asks no one
+        app.quit()
+
+    if threading.current_thread() is not threading.main_thread():  # only the main thread gets signals
+        yield
+        return
+    before = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGINT)}
+    timer = QTimer(app)
+    timer.timeout.connect(lambda: None)
+    timer.start(200)
+    try:
+        yield
+    finally:
+        timer.stop()
+        for s, handler in before.items():
+            signal.signal(s, handler)
 
 
 # --- command line -------------------------------------------------------------------------------
@@ -498,11 +750,16 @@ def run(
     settings: Settings | None = None,
     ca: Path | None = None,
 ) -> int:
-    from services.core.tls import ClientTls
-
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setApplicationName("cloudsketch")
     settings = settings or Settings()
+    with quit_on_sigterm(app):
+        return _run(app, server, embedded, token, settings, ca)
+
+
+def _run(app, server, embedded, token, settings, ca) -> int:
+    from services.core.tls import ClientTls
+
     if embedded:
         from clients.cli.up import running_stack
         from simulation.demo_database import ensure_database
@@ -517,6 +774,7 @@ def run(
                 tls=stack.tls,
             )
             window.show()
+            print(f"window open; the session service listens at {window.server}", flush=True)
             return app.exec()
     token = _token(settings, token)
     window = MainWindow(server or settings.server, token, settings, tls=ClientTls.from_env(ca))

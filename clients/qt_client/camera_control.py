@@ -1,9 +1,14 @@
-"""Orbit, zoom and pan as a turntable camera around a target, in the cloud's normalised space.
+"""Orbit, zoom, pan and roll as a turntable camera around a target, in the cloud's normalised space.
 
 Pure maths (no Qt), immutable: every gesture returns a new OrbitCamera, so a view can be kept
-with the sketch drawn at it and compared later. Azimuth turns about world +Y, elevation tilts
-towards +Y; azimuth 0, elevation 0 at the default distance is services.core.camera's default
-camera (eye on +Z), so "reset view" and the services agree on the front view.
+with the sketch drawn at it and compared later. The turntable turns about an up axis, one of the
+six world axes (a scan's "up" is whatever its scanner used: +Y for the services' own models,
+often +Z for scans), chosen by auto_up_axis from the cloud's principal axes or by hand. Azimuth
+turns about that axis, elevation tilts towards it (up to the pole: the camera's up vector is
+the turntable's own tangent, so a top view never degenerates), roll turns the picture about the
+line of sight. With up +Y, azimuth 0, elevation 0 at the default distance is
+services.core.camera's default camera (eye on +Z), so "reset view" and the services agree on
+the front view.
 """
 
 from __future__ import annotations
@@ -17,12 +22,44 @@ from services.core.camera import DEFAULT_DISTANCE, DEFAULT_ORTHO_SCALE, Camera
 DEG_PER_PX = 0.4
 ZOOM_PER_STEP = 0.9  # one wheel notch (120 units) brings the camera 10% closer
 MIN_DISTANCE, MAX_DISTANCE = 0.5, 25.0
-MAX_ELEVATION = 89.0  # short of the pole, where look-at's up vector degenerates
-UP = (0.0, 1.0, 0.0)
+MAX_ELEVATION = 90.0  # the top view itself: the up vector is explicit, so nothing degenerates
+ROLL_STEP = 15.0
+# up axis -> (up, front): the front view looks from +front towards the target, right = up x front.
+UP_AXES = {
+    "+y": ((0, 1, 0), (0, 0, 1)),
+    "+z": ((0, 0, 1), (0, -1, 0)),
+    "+x": ((1, 0, 0), (0, 0, 1)),
+    "-y": ((0, -1, 0), (0, 0, 1)),
+    "-z": ((0, 0, -1), (0, 1, 0)),
+    "-x": ((-1, 0, 0), (0, 0, 1)),
+}
+# Preset views as (azimuth, elevation) about the up axis.
+PRESETS = {"front": (0.0, 0.0), "side": (90.0, 0.0), "top": (0.0, 90.0)}
+AUTO_UP_MIN_RATIO = 1.15  # longest principal spread over the next: below it the cloud has no clear long axis
 
 
 def _wrap(deg: float) -> float:
     return (deg + 180.0) % 360.0 - 180.0
+
+
+def basis(up_axis: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(right, up, front) of a turntable about `up_axis`."""
+    up, front = (np.asarray(v, dtype=np.float64) for v in UP_AXES[up_axis])
+    return np.cross(up, front), up, front
+
+
+def auto_up_axis(points: np.ndarray | None) -> str:
+    """The world axis nearest the cloud's longest principal axis, when it has a clear one (most
+    things a person sketches stand taller than wide: vases, chairs, people, bottles); else +y,
+    the services' convention. The sign cannot be told from the spread: + is taken."""
+    if points is None or len(points) < 10:
+        return "+y"
+    pts = np.asarray(points, dtype=np.float64)
+    values, vectors = np.linalg.eigh(np.cov((pts - pts.mean(axis=0)).T))
+    spread = np.sqrt(np.maximum(values, 0.0))  # ascending
+    if spread[1] <= 0 or spread[2] / spread[1] < AUTO_UP_MIN_RATIO:
+        return "+y"
+    return "+" + "xyz"[int(np.argmax(np.abs(vectors[:, 2])))]
 
 
 @dataclass(frozen=True)
@@ -31,13 +68,31 @@ class OrbitCamera:
     elevation: float = 0.0
     distance: float = DEFAULT_DISTANCE
     target: tuple = (0.0, 0.0, 0.0)
+    up_axis: str = "+y"
+    roll: float = 0.0  # degrees, the picture turned about the line of sight
 
     # --- geometry ---------------------------------------------------------------------------
+    def _ground(self) -> np.ndarray:
+        right, _, front = basis(self.up_axis)
+        az = np.radians(self.azimuth)
+        return np.sin(az) * right + np.cos(az) * front
+
     @property
     def direction(self) -> np.ndarray:
         """Unit vector from the target towards the eye."""
-        az, el = np.radians(self.azimuth), np.radians(self.elevation)
-        return np.array([np.cos(el) * np.sin(az), np.sin(el), np.cos(el) * np.cos(az)])
+        _, up, _ = basis(self.up_axis)
+        el = np.radians(self.elevation)
+        return np.cos(el) * self._ground() + np.sin(el) * up
+
+    @property
+    def up_vector(self) -> np.ndarray:
+        """The camera's up: the turntable's tangent towards its axis, turned by the roll."""
+        _, up, _ = basis(self.up_axis)
+        el = np.radians(self.elevation)
+        natural = -np.sin(el) * self._ground() + np.cos(el) * up
+        right = np.cross(natural, self.direction)
+        a = np.radians(self.roll)
+        return np.cos(a) * natural + np.sin(a) * right
 
     @property
     def eye(self) -> np.ndarray:
@@ -53,7 +108,7 @@ class OrbitCamera:
         return Camera(
             eye=tuple(self.eye.tolist()),
             target=tuple(float(t) for t in self.target),
-            up=UP,
+            up=tuple(self.up_vector.tolist()),
             ortho_scale=self.ortho_scale,
             width=max(1, int(width)),
             height=max(1, int(height)),
@@ -78,35 +133,58 @@ class OrbitCamera:
         shift = (-dx_px * right + dy_px * up) * world_per_px
         return replace(self, target=tuple((np.asarray(self.target) + shift).tolist()))
 
+    def rolled(self, degrees: float) -> OrbitCamera:
+        return replace(self, roll=_wrap(self.roll + degrees))
+
+    def preset(self, name: str) -> OrbitCamera:
+        """Front, side or top about the up axis, level, keeping distance and target."""
+        az, el = PRESETS[name]
+        return replace(self, azimuth=az, elevation=el, roll=0.0)
+
+    def with_up(self, up_axis: str) -> OrbitCamera:
+        """The front view about another up axis."""
+        if up_axis not in UP_AXES:
+            raise ValueError(f"up axis must be one of {', '.join(UP_AXES)}, got {up_axis!r}")
+        return OrbitCamera(distance=self.distance, target=self.target, up_axis=up_axis)
+
     # --- comparison and display -----------------------------------------------------------------
-    def same_view(self, other: OrbitCamera | None, tol: float = 1e-6) -> bool:
+    def same_direction(self, other: OrbitCamera | None, tol: float = 1e-6) -> bool:
+        """Looking the same way with the same roll: the pictures differ by a zoom and a shift
+        only (orthographic), so a sketch drawn at one maps onto the other exactly."""
         if other is None:
             return False
-        a = np.array([self.azimuth, self.elevation, self.distance, *self.target])
-        b = np.array([other.azimuth, other.elevation, other.distance, *other.target])
+        return bool(
+            np.allclose(self.direction, other.direction, atol=tol)
+            and np.allclose(self.up_vector, other.up_vector, atol=tol)
+        )
+
+    def same_view(self, other: OrbitCamera | None, tol: float = 1e-6) -> bool:
+        if other is None or not self.same_direction(other, tol):
+            return False
+        a = np.array([self.distance, *self.target])
+        b = np.array([other.distance, *other.target])
         return bool(np.allclose(a, b, atol=tol))
 
     def describe(self) -> str:
         x, y, z = self.eye
         return (
-            f"azimuth {self.azimuth:6.1f}°  elevation {self.elevation:5.1f}°  distance {self.distance:5.2f}  "
-            f"eye ({x:+.2f}, {y:+.2f}, {z:+.2f})"
+            f"up {self.up_axis}  azimuth {self.azimuth:6.1f}°  elevation {self.elevation:5.1f}°  "
+            f"roll {self.roll:5.1f}°  distance {self.distance:5.2f}  eye ({x:+.2f}, {y:+.2f}, {z:+.2f})"
         )
 
     @classmethod
-    def from_camera(cls, camera: Camera) -> OrbitCamera:
-        """The turntable pose nearest a look-at Camera (e.g. an iteration's camera from the server)."""
+    def from_camera(cls, camera: Camera, up_axis: str = "+y") -> OrbitCamera:
+        """The turntable pose about `up_axis` nearest a Camera (e.g. an iteration's camera from the server)."""
         eye, target = np.asarray(camera.position), np.asarray(camera.target, dtype=np.float64)
         if camera.matrix is not None:  # no target in a matrix camera: look at the origin's depth
             target = eye - camera.direction * float(np.linalg.norm(eye))
         offset = eye - target
         distance = float(np.linalg.norm(offset)) or DEFAULT_DISTANCE
         d = offset / distance
-        el = float(np.degrees(np.arcsin(np.clip(d[1], -1, 1))))
-        az = float(np.degrees(np.arctan2(d[0], d[2])))
-        return cls(
-            azimuth=az,
-            elevation=float(np.clip(el, -MAX_ELEVATION, MAX_ELEVATION)),
-            distance=distance,
-            target=tuple(target.tolist()),
-        )
+        right, up, front = basis(up_axis)
+        el = float(np.degrees(np.arcsin(np.clip(d @ up, -1, 1))))
+        az = float(np.degrees(np.arctan2(d @ right, d @ front)))
+        level = cls(az, el, distance, tuple(target.tolist()), up_axis)
+        cam_up, natural = camera.view_matrix()[1, :3], level.up_vector
+        roll = float(np.degrees(np.arctan2(cam_up @ np.cross(natural, d), cam_up @ natural)))
+        return replace(level, roll=roll if abs(roll) > 1e-9 else 0.0)

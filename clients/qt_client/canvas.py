@@ -3,11 +3,14 @@
 Gestures: left-drag orbits in view mode (or with Ctrl/Alt in any mode), middle-drag or
 Shift+left-drag pans, the wheel zooms. In brush mode left-drag draws, in eraser mode it erases.
 
-The sketch is pinned to the view it was drawn at: when the view turns away from it, it stays
-where it was on screen, faded, and the status bar says so (policy "pin"); with policy "ask"
-the canvas asks first whether to clear it. Drawing more strokes goes back to the sketch's view
-first, so a sketch never mixes two views. The server's overlay image belongs to a view the
-same way and is shown only there; elsewhere the aligned model is drawn from its own points.
+The sketch is stored in the pixels of the view it was drawn at. Zoom and pan keep the
+direction of view, so (orthographic) the sketch follows them exactly: one can zoom in to draw
+detail and every stroke still lands in the sketch's own pixels. When the view turns away (orbit,
+roll, a preset), the sketch is pinned: it stays where it was on screen, faded, and the status
+bar says so (policy "pin"); with policy "ask" the canvas asks first whether to clear it.
+Drawing more strokes goes back to the sketch's direction first, so a sketch never mixes two
+views. The server's overlay image belongs to a view the same way and is shown only there;
+elsewhere the aligned model is drawn from its own points.
 """
 
 from __future__ import annotations
@@ -36,11 +39,26 @@ ORBIT_MODIFIERS = Qt.KeyboardModifier.ControlModifier | Qt.KeyboardModifier.AltM
 PINNED_NOTE = "The sketch stays pinned to the view it was drawn at; View > Back to sketch view (Ctrl+B) returns to it."
 
 
-def view_transform(view: SketchView, width: int, height: int) -> QTransform:
-    """A sketch view's pixels -> this canvas's pixels at the same camera. Orthographic pixels
-    scale with the image height and are centred, so a resize is a similarity transform."""
-    s = height / view.height
-    return QTransform().translate(width / 2, height / 2).scale(s, s).translate(-view.width / 2, -view.height / 2)
+def view_transform(view: SketchView, width: int, height: int, orbit: OrbitCamera | None = None) -> QTransform:
+    """A sketch view's pixels -> this canvas's pixels. At the sketch's direction (orbit None: its
+    very camera) the two orthographic pictures differ by a zoom and a shift: three world points
+    projected by both cameras give that map exactly. Elsewhere the sketch is pinned to the
+    screen: only the canvas size is followed (pixels scale with the height, centred)."""
+    if orbit is None or not orbit.same_direction(view.orbit):
+        s = height / view.height
+        return QTransform().translate(width / 2, height / 2).scale(s, s).translate(-view.width / 2, -view.height / 2)
+    src_cam, dst_cam = view.camera(), orbit.camera(width, height)
+    axes = src_cam.view_matrix()[:3, :3]
+    world = np.asarray(view.orbit.target, dtype=np.float64) + np.vstack([np.zeros(3), axes[0], axes[1]])
+    src, dst = src_cam.project(world)[0], dst_cam.project(world)[0]
+    # dst = [x y 1] @ m: three correspondences, one exact affine map.
+    m = np.linalg.solve(np.hstack([src, np.ones((3, 1))]), dst)
+    return QTransform(m[0, 0], m[0, 1], m[1, 0], m[1, 1], m[2, 0], m[2, 1])
+
+
+def transform_scale(t: QTransform) -> float:
+    """How many canvas pixels one sketch pixel spans (the map is a similarity)."""
+    return float(np.sqrt(abs(t.determinant()))) or 1.0
 
 
 class Canvas(QWidget):
@@ -115,8 +133,12 @@ class Canvas(QWidget):
         return self.current_view().camera()
 
     def at_sketch_view(self) -> bool:
+        """Looking the sketch's way: zoomed and panned or not, the sketch maps onto the canvas."""
         view = self.sketch.view
-        return view is not None and self.orbit.same_view(view.orbit)
+        return view is not None and self.orbit.same_direction(view.orbit)
+
+    def sketch_transform(self, view: SketchView) -> QTransform:
+        return view_transform(view, self.width(), self.height(), self.orbit)
 
     def set_orbit(self, orbit: OrbitCamera) -> None:
         if not orbit.same_view(self.orbit):
@@ -126,7 +148,7 @@ class Canvas(QWidget):
 
     def turn(self, orbit: OrbitCamera) -> bool:
         """A user's change of view, under the pin policy; False when the user cancelled it."""
-        if not self.sketch.is_empty() and self.at_sketch_view() and not orbit.same_view(self.orbit):
+        if not self.sketch.is_empty() and self.at_sketch_view() and not orbit.same_direction(self.sketch.view.orbit):
             if self.pin_policy == ASK:
                 answer = self.ask_turn()
                 if answer == CANCEL:
@@ -142,7 +164,17 @@ class Canvas(QWidget):
         return True
 
     def reset_view(self) -> None:
-        self.turn(OrbitCamera())
+        """The front view about the current up axis, at the default distance, centred."""
+        self.turn(OrbitCamera(up_axis=self.orbit.up_axis))
+
+    def set_up_axis(self, up_axis: str) -> None:
+        self.turn(self.orbit.with_up(up_axis))
+
+    def preset_view(self, name: str) -> None:
+        self.turn(self.orbit.preset(name))
+
+    def roll(self, degrees: float) -> None:
+        self.turn(self.orbit.rolled(degrees))
 
     def back_to_sketch_view(self) -> bool:
         if self.sketch.view is None:
@@ -219,14 +251,15 @@ class Canvas(QWidget):
     def _paint_sketch(self, p: QPainter, w: int, h: int) -> None:
         state = self._sketch_state()
         view = state.view if state.strokes else self.current_view()
-        pinned_away = bool(state.strokes) and not self.orbit.same_view(view.orbit)
+        pinned_away = bool(state.strokes) and not self.orbit.same_direction(view.orbit)
         p.save()
-        p.setTransform(view_transform(view, w, h))
+        p.setTransform(view_transform(view, w, h, self.orbit))
         colour = QColor(20, 20, 20, 90 if pinned_away else 255)
         for s in state.strokes:
             self._stroke_path(p, s.points, s.width, colour)
         if self._live:
-            self._stroke_path(p, np.asarray(self._live, np.float32), self.brush_size, QColor(20, 20, 20))
+            width = self.brush_size / transform_scale(view_transform(self._drawing_view(), w, h, self.orbit))
+            self._stroke_path(p, np.asarray(self._live, np.float32), width, QColor(20, 20, 20))
         p.restore()
         if pinned_away:
             p.setPen(QColor(120, 60, 0))
@@ -250,7 +283,7 @@ class Canvas(QWidget):
 
     # --- gestures -----------------------------------------------------------------------------
     def _to_sketch(self, pos: QPointF, view: SketchView) -> tuple[float, float]:
-        inv, _ = view_transform(view, self.width(), self.height()).inverted()
+        inv, _ = self.sketch_transform(view).inverted()
         q = inv.map(pos)
         return q.x(), q.y()
 
@@ -298,7 +331,7 @@ class Canvas(QWidget):
     def _erase_segment(self, a: QPointF, b: QPointF) -> None:
         before, working = self._erasing
         view = before.view
-        radius = self.eraser_size / 2 * view.height / max(1, self.height())
+        radius = self.eraser_size / 2 / transform_scale(self.sketch_transform(view))
         path = np.array([self._to_sketch(a, view), self._to_sketch(b, view)], np.float32)
         self._erasing = (before, SketchState(erase(working.strokes, path, radius), view))
         self.update()
@@ -325,7 +358,7 @@ class Canvas(QWidget):
             self.sketch_seconds += time.perf_counter() - self._stroke_started
             view = self._drawing_view()
             points, self._live = self._live, []
-            self.sketch.add_stroke(points, self.brush_size * view.height / max(1, self.height()), view)
+            self.sketch.add_stroke(points, self.brush_size / transform_scale(self.sketch_transform(view)), view)
         elif self._drag == "erase" and self._erasing:
             before, after = self._erasing
             self._erasing = None

@@ -9,9 +9,12 @@ from pathlib import Path
 
 from PySide6.QtCore import QByteArray, QSettings
 
+from .camera_control import UP_AXES
+
 ORGANISATION, APPLICATION = "cloudsketch", "cloudsketch-qt"
 DEFAULT_SERVER = "127.0.0.1:50050"
 PIN, ASK = "pin", "ask"  # what orbiting with a sketch on the canvas does
+AUTO = "auto"  # the up axis from each cloud's principal axes
 
 
 class Settings:
@@ -60,6 +63,17 @@ class Settings:
         if value not in (PIN, ASK):
             raise ValueError(f"pin_policy must be {PIN!r} or {ASK!r}, got {value!r}")
         self._set("sketch/pin_policy", value)
+
+    @property
+    def up_axis(self) -> str:
+        value = self._get("view/up_axis", AUTO, str)
+        return value if value == AUTO or value in UP_AXES else AUTO
+
+    @up_axis.setter
+    def up_axis(self, value: str) -> None:
+        if value != AUTO and value not in UP_AXES:
+            raise ValueError(f"up axis must be {AUTO!r} or one of {', '.join(UP_AXES)}, got {value!r}")
+        self._set("view/up_axis", value)
 
     @property
     def brush_size(self) -> int:

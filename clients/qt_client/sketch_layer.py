@@ -107,6 +107,11 @@ class SketchLayer(QObject):
         if self._state.strokes:
             self.commit(SketchState((), self._state.view), "clear")
 
+    def reset(self) -> None:
+        """No sketch and no history (another cloud: the old strokes and views belong to the old one)."""
+        self.undo_stack.clear()
+        self._set(SketchState())
+
     def replace(self, strokes, view: SketchView, text: str) -> None:
         self.commit(SketchState(tuple(strokes), view), text)
 

@@ -2,12 +2,14 @@
 
 A job is a plain function run in a pool thread. The session client it uses sends every call as
 a gRPC future registered with the running job, so Cancel cancels the call on the wire; a result
-that arrives after Cancel (a call that had already finished) is dropped, never applied.
+that arrives after Cancel (a call that had already finished) is dropped, never applied. A job
+names its stages with stage("..."), which the window shows next to the busy bar.
 """
 
 from __future__ import annotations
 
 import itertools
+import re
 import threading
 from collections.abc import Callable
 
@@ -33,13 +35,36 @@ _PLAIN = {
 }
 
 
+# A file reader's own words, as they come through a message "(ValueError: ...)", said plainly.
+_LIBRARY_WORDS = (
+    (
+        re.compile(r"PLY is unexpected length!?", re.I),
+        "it ends before the data its header announces: cut short or damaged",
+    ),
+    (re.compile(r"unexpected end of (file|data)", re.I), "it ends early: cut short or damaged"),
+)
+_RAW_EXCEPTION = re.compile(r"\(?\b([A-Z]\w*(Error|Exception)): ([^)]*)\)?")
+
+
+def plain_words(message: str) -> str:
+    """A message with the raw library exceptions in it ("ValueError: PLY is unexpected length!")
+    turned into words a person can act on; the library's text stays when no rule knows it."""
+
+    def say(m: re.Match) -> str:
+        text = m.group(3).strip()
+        words = next((w for pattern, w in _LIBRARY_WORDS if pattern.search(text)), f"the reader said: {text}")
+        return f"({words})" if m.group(0).startswith("(") else words[0].upper() + words[1:]
+
+    return _RAW_EXCEPTION.sub(say, message)
+
+
 def describe_error(exc: BaseException) -> str:
     """The server's message (exc.details()) in plain words; local errors as their message."""
     if isinstance(exc, grpc.RpcError) and hasattr(exc, "code"):
-        code, details = exc.code(), (exc.details() or "").strip()
+        code, details = exc.code(), plain_words((exc.details() or "").strip())
         lead = _PLAIN.get(code, f"The call failed ({code.name})")
         return f"{lead}: {details}" if details else f"{lead}."
-    return str(exc) or type(exc).__name__
+    return plain_words(str(exc)) or type(exc).__name__
 
 
 class Cancelled(Exception):
@@ -49,11 +74,13 @@ class Cancelled(Exception):
 class Job:
     _ids = itertools.count(1)
 
-    def __init__(self, label: str):
+    def __init__(self, label: str, on_stage: Callable[[Job, str], None] | None = None):
         self.id, self.label = next(self._ids), label
         self._lock = threading.Lock()
         self._futures: list = []
         self.cancelled = False
+        self.committed = False  # the server has done the job's change: too late to cancel
+        self.on_stage = on_stage
 
     def attach(self, future) -> None:
         with self._lock:
@@ -62,12 +89,38 @@ class Job:
                 raise Cancelled(self.label)
             self._futures.append(future)
 
-    def cancel(self) -> None:
+    def commit(self) -> None:
         with self._lock:
+            if self.cancelled:
+                raise Cancelled(self.label)
+            self.committed = True
+
+    def cancel(self) -> bool:
+        """False when the job has committed: it then runs to its end, and its result is shown."""
+        with self._lock:
+            if self.committed:
+                return False
             self.cancelled = True
             futures, self._futures = self._futures, []
         for f in futures:
             f.cancel()
+        return True
+
+
+def committed() -> None:
+    """From a job: the call that changes the session has returned, so the server has done it.
+    Cancel cannot undo it any more; dropping the rest (e.g. the history read after it) would
+    only hide a change that happened, so from here the job runs to its end and is shown."""
+    job = getattr(_local, "job", None)
+    if job is not None:
+        job.commit()
+
+
+def stage(text: str) -> None:
+    """Names what the job running in this thread does now (from the job's own thread)."""
+    job = getattr(_local, "job", None)
+    if job is not None and job.on_stage is not None and not job.cancelled:
+        job.on_stage(job, text)
 
 
 class CancellableSessionClient(SessionClient):
@@ -87,6 +140,7 @@ class CancellableSessionClient(SessionClient):
 class _Signals(QObject):
     done = Signal(object, object)  # job, result
     failed = Signal(object, object)  # job, exception
+    stage = Signal(object, str)  # job, what it does now
 
 
 class _Task(QRunnable):
@@ -110,8 +164,10 @@ class Runner(QObject):
     """Runs one job at a time; `busy_changed` drives the progress bar and the Cancel button."""
 
     busy_changed = Signal(bool, str)  # busy, label
+    stage_changed = Signal(str)  # what the running job does now
     failed = Signal(str, str)  # label, message in plain words
     cancelled = Signal(str)
+    too_late = Signal(str)  # Cancel came after the job's change was done on the server
 
     def __init__(self, parent=None, pool: QThreadPool | None = None):
         super().__init__(parent)
@@ -120,6 +176,7 @@ class Runner(QObject):
         self._signals = _Signals(self)  # lives in the UI thread: its slots run there
         self._signals.done.connect(self._on_done)
         self._signals.failed.connect(self._on_failed)
+        self._signals.stage.connect(self._on_stage)
         self._job: Job | None = None
         self._callbacks: dict[int, tuple] = {}
 
@@ -136,7 +193,7 @@ class Runner(QObject):
         Refuses (returns None) while another job runs: the actions are disabled then anyway."""
         if self._job is not None:
             return None
-        job = Job(label)
+        job = Job(label, self._signals.stage.emit)
         self._job = job
         self._callbacks[job.id] = (on_done, on_error)
         self.busy_changed.emit(True, label)
@@ -147,7 +204,9 @@ class Runner(QObject):
         job = self._job
         if job is None:
             return
-        job.cancel()
+        if not job.cancel():
+            self.too_late.emit(job.label)
+            return
         self._finish(job)
         self.cancelled.emit(job.label)
 
@@ -157,6 +216,10 @@ class Runner(QObject):
             self._job = None
             self.busy_changed.emit(False, "")
         return callbacks
+
+    def _on_stage(self, job: Job, text: str) -> None:
+        if self._job is job:
+            self.stage_changed.emit(text)
 
     def _on_done(self, job: Job, result) -> None:
         if job.cancelled:

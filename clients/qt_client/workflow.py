@@ -2,14 +2,15 @@
 
 Holds what the client keeps of a session: its id, the cloud's normalisation (from the server,
 so the canvas and the services agree on world space to the bit), and per iteration the view
-the sketch was drawn at, its hits with thumbnails and its overlay: the server keeps no
-thumbnails or overlays, and the client needs them to go back in the history. Results come back
+the sketch was drawn at, the sketch itself (strokes, to edit again after a revert), its hits
+with thumbnails and its overlay: the server keeps no thumbnails, overlays or strokes, and the
+client needs them to go back in the history. Results come back
 as signals in the UI thread; a failed step changes nothing here (and never touches the sketch).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,8 +21,8 @@ from services.core.geometry import Normalization
 
 from .camera_control import OrbitCamera
 from .cloud_io import load_points
-from .sketch_layer import SketchView, strokes_from_proto
-from .workers import Runner
+from .sketch_layer import SketchState, SketchView, strokes_from_proto
+from .workers import Runner, committed, stage
 
 MODEL_POINTS = 20000  # surface samples of the aligned model drawn at views the overlay does not cover
 EXPORT_FORMATS = ("obj", "ply", "glb")
@@ -37,6 +38,7 @@ class Alignment:
     view: SketchView | None
     model_points: np.ndarray | None
     hit_index: int = -1
+    reverted: bool = False  # shown because the session went back to this iteration
 
 
 class Workflow(QObject):
@@ -59,7 +61,12 @@ class Workflow(QObject):
         self.views: dict[int, SketchView] = {}
         self.hits: dict[int, list] = {}
         self.alignments: dict[int, Alignment] = {}
+        self.sketches: dict[int, SketchState] = {}  # the sketch each iteration was retrieved with
         self.current = -1
+
+    @property
+    def iteration_count(self) -> int:
+        return len(self.views)
 
     def set_client(self, client) -> None:
         """Another server: the session lived on the old one."""
@@ -95,8 +102,11 @@ class Workflow(QObject):
         client, old = self.client, self.session_id
 
         def job():
+            stage(f"reading {Path(path).name}")
             points, description = load_points(path, self.mesh_samples)
+            stage(f"creating the session with {len(points)} points")
             info = client.create(formats.export_point_cloud(points, "f32"), "f32")
+            committed()
             if old:  # the replaced session is no use to anyone: best effort, never fatal
                 try:
                     client.delete(old)
@@ -116,18 +126,29 @@ class Workflow(QObject):
 
         return self._start(f"Importing {Path(path).name}", job, done)
 
-    def retrieve(self, view: SketchView, strokes, sketch_seconds: float = 0.0) -> bool:
+    def retrieve(
+        self, view: SketchView, strokes, sketch_seconds: float = 0.0, state: SketchState | None = None
+    ) -> bool:
         client, sid = self.client, self.session_id
 
         def job():
             info = None
             session = sid
             if session is None:  # no cloud yet: a retrieval-only session
+                stage("creating a retrieval-only session")
                 info = client.create()
                 session = info.session_id
+            # One call does it all on the server; the stages it goes through, in order.
+            stage(
+                "server: searching the index, then aligning the top hits to the cloud (ICP) and rendering thumbnails"
+                if sid is not None
+                else "server: searching the index, then rendering thumbnails"
+            )
             resp = client.submit_sketch(
                 session, view.camera(), strokes=strokes, k=self.k, sketch_seconds=sketch_seconds
             )
+            committed()  # the iteration is stored: show it, whatever Cancel says now
+            stage("reading the history")
             return info, resp, client.iterations(session)
 
         def done(result):
@@ -137,6 +158,8 @@ class Workflow(QObject):
                 self.session_changed.emit(info)
             self.current = resp.iteration
             self.views[resp.iteration] = view
+            if state is not None:
+                self.sketches[resp.iteration] = state
             self.hits[resp.iteration] = list(resp.hits)
             self.hits_ready.emit(resp.iteration, list(resp.hits))
             self.iterations_ready.emit(iterations)
@@ -147,8 +170,12 @@ class Workflow(QObject):
         client, sid, norm = self.client, self.session_id, self.norm
 
         def job():
+            stage("server: aligning the model to the cloud (ICP) and rendering the overlay")
             resp = client.choose(sid, hit_index)
-            return resp, self._model_points(client, sid, norm), client.iterations(sid)
+            committed()
+            stage("fetching the aligned model to draw it")
+            points = self._model_points(client, sid, norm)
+            return resp, points, client.iterations(sid)
 
         def done(result):
             resp, points, iterations = result
@@ -174,7 +201,10 @@ class Workflow(QObject):
         client, sid = self.client, self.session_id
 
         def job():
-            return client.contours(sid), client.iterations(sid)
+            stage("server: rendering the aligned model's contours at the sketch's view")
+            contours = client.contours(sid)
+            committed()
+            return contours, client.iterations(sid)
 
         def done(result):
             resp, iterations = result
@@ -190,9 +220,13 @@ class Workflow(QObject):
         client, sid, norm = self.client, self.session_id, self.norm
 
         def job():
+            stage(f"server: going back to iteration {iteration}")
             client.revert(sid, iteration)
+            committed()
             iterations = client.iterations(sid)
             record = iterations.iterations[iteration]
+            if record.chosen_model_id:
+                stage("fetching that iteration's model to draw it")
             points = self._model_points(client, sid, norm) if record.chosen_model_id else None
             return iterations, points
 
@@ -218,9 +252,9 @@ class Workflow(QObject):
                     points,
                     old.hit_index if same else -1,
                 )
-                self.aligned.emit(self.alignments[iteration])
+                self.aligned.emit(replace(self.alignments[iteration], reverted=True))
             else:
-                self.aligned.emit(Alignment(iteration, "", 0.0, 0.0, None, self._view_of(record), None))
+                self.aligned.emit(Alignment(iteration, "", 0.0, 0.0, None, self._view_of(record), None, reverted=True))
             self.iterations_ready.emit(iterations)
 
         return self._start(f"Going back to iteration {iteration}", job, done)
@@ -231,6 +265,7 @@ class Workflow(QObject):
             raise ValueError(f"export format must be one of {', '.join(EXPORT_FORMATS)}, got {fmt!r}")
 
         def job():
+            stage(f"server: writing the model as {fmt}")
             resp = client.export(sid, fmt)
             Path(path).write_bytes(resp.mesh.data)
             return str(path), resp.model_id

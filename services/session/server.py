@@ -187,6 +187,7 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
         protos = [records.hit_to_proto(h) for h in hits]
         thumbs = [self._thumbnail(h, context) for h in protos]
         timings["thumbnails_s"] = time.perf_counter() - t2
+        checkpoint(context, "storing the iteration")  # a caller gone by now gets no iteration
         blob = f"sketch-{uuid.uuid4().hex[:12]}"
         self.store.put_blob(request.session_id, blob, png)
 

@@ -59,6 +59,7 @@ def open_window(qtbot, address: str, settings, size=(1280, 860)):
     from clients.qt_client.app import MainWindow
 
     w = MainWindow(address, TOKEN, settings)
+    w.confirm = lambda *a: True  # a modal question would hang the test (pytest-qt closes the window too)
     qtbot.addWidget(w)
     w.resize(*size)
     w.show()

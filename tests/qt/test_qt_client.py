@@ -3,13 +3,12 @@
 The loop test imports a sparse scan of a database model, orbits with the mouse, traces the
 model's outline with simulated strokes, and runs retrieve, choose (ICP), extract contours,
 erase, retrieve again, revert and export, checking the widgets and the session after each step
-and saving screenshots to out/screenshots/qt_*.png (CLOUDSKETCH_UPDATE_DOCS=1: into docs/images, the
-ones the README shows).
+and saving screenshots to out/screenshots/qt_*.png (the README's are made from a real X window by
+scripts/qt_screenshots.py).
 """
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -22,14 +21,14 @@ from PySide6.QtWidgets import QApplication, QFileDialog
 
 from clients.qt_client import camera_control
 from clients.qt_client.camera_control import OrbitCamera
-from clients.qt_client.sketch_layer import SketchLayer, Stroke, densify, erase
+from clients.qt_client.sketch_layer import SketchLayer, Stroke, erase
 
 from .conftest import SESSION_MAX_POINTS, TOKEN, close_window, open_window
 
 ROOT = Path(__file__).resolve().parents[2]
-# The run always saves its screenshots; it rewrites the README's only when asked, so `make test`
-# leaves the tracked files as they were.
-SHOTS = ROOT / ("docs/images" if os.environ.get("CLOUDSKETCH_UPDATE_DOCS") else "out/screenshots")
+# The run saves its (offscreen) screenshots to look at; the README's come from a real X window
+# (scripts/qt_screenshots.py).
+SHOTS = ROOT / "out/screenshots"
 TARGET = "Chair/chair_01"
 CALL_MS = 240_000  # generous: two shared cores, real rendering and ICP
 
@@ -63,29 +62,11 @@ def user_view(scan, cloud_norm):
     return float(np.degrees(np.arctan2(d[0], d[2]))), float(np.degrees(np.arcsin(d[1]))), pose
 
 
-def traced_outline(stack, model_id: str, pose, camera, piece: int = 30) -> list[np.ndarray]:
-    """What a person would draw: the true model's contours at the canvas camera (render service),
-    redrawn as strokes of `piece` points 6 px apart (a hand lifts the pen now and then)."""
-    from cloudsketch.v1 import common_pb2, render_pb2, render_pb2_grpc
-    from services.core import convert
-    from services.core.client import make_channel
+def traced_outline(stack, model_id: str, pose, camera) -> list[np.ndarray]:
+    """What a person would draw: the true model's contours at the canvas camera, in short strokes."""
+    from simulation.tracing import traced_strokes
 
-    with make_channel(stack.addresses["render"]) as ch:
-        resp = render_pb2_grpc.RenderStub(ch).ExtractContours(
-            render_pb2.ExtractContoursRequest(
-                model=common_pb2.ModelRef(model_id=model_id),
-                pose=convert.matrix_to_proto(pose),
-                camera=convert.camera_to_proto(camera),
-            ),
-            timeout=60,
-        )
-    strokes = []
-    for p in resp.strokes.polylines:
-        dense = densify(np.asarray(p.points, np.float32).reshape(-1, 2), 6.0)
-        strokes += [
-            dense[i : i + piece + 1] for i in range(0, len(dense) - 1, piece) if len(dense[i : i + piece + 1]) > 2
-        ]
-    return strokes
+    return traced_strokes(stack.addresses["render"], model_id, pose, camera)
 
 
 def total_points(strokes) -> int:
@@ -245,9 +226,12 @@ def test_a_server_error_is_shown_and_the_sketch_survives(qtbot, window, tmp_path
     shot(window, "error")
 
 
+OUTLINE = [(100, 100), (300, 400), (500, 120), (120, 110)]  # big enough to retrieve with
+
+
 def test_cancel_drops_the_late_result(qtbot, window):
     window.act_brush.trigger()
-    drag(window.canvas, [(100, 100), (200, 200), (300, 120)])
+    drag(window.canvas, OUTLINE)
     window.act_retrieve.trigger()
     assert window.runner.busy
     window.cancel_button.click()
@@ -270,7 +254,7 @@ def offline_window(qtbot, settings):
 def test_unreachable_server_is_said_in_plain_words(qtbot, offline_window):
     win = offline_window
     win.act_brush.trigger()
-    drag(win.canvas, [(50, 50), (150, 90)])
+    drag(win.canvas, OUTLINE)
     win.act_retrieve.trigger()
     qtbot.waitUntil(lambda: not win.runner.busy, timeout=60_000)
     assert "The server cannot be reached" in win.banner.label.text()
