@@ -182,7 +182,7 @@ def the_loop(d: Driver, stack, scan_path: Path, scan, model_id: str) -> None:
     d.xdo("mousemove", round(x), round(y))
     d.focus()
     # Turn it with a drag to a 3/4 view from above.
-    d.drag([(x + i * 4, y + i * 1.5) for i in range(0, -26, -1)])
+    d.drag([(x - i * 4, y + i * 2) for i in range(26)])  # 40 degrees round, 20 up
     time.sleep(0.5)
     # Trace the mesh's outline with the brush, as a person would.
     _, pose = user_camera(scan, Normalization.of(scan.points))
