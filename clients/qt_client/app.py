@@ -376,6 +376,7 @@ class MainWindow(QMainWindow):
         c, w = self.canvas, self.workflow
         c.pin_policy = self.settings.pin_policy
         c.view_changed.connect(self._update_camera_label)
+        c.view_changed.connect(lambda: setattr(w, "up_axis", c.orbit.up_axis))  # views read back turn about it
         c.status.connect(lambda text: self.statusBar().showMessage(text, 8000))
         self.sketch.changed.connect(self._update_actions)
         self.brush_spin.valueChanged.connect(self._set_brush)

@@ -141,7 +141,7 @@ class Canvas(QWidget):
         return view_transform(view, self.width(), self.height(), self.orbit)
 
     def set_orbit(self, orbit: OrbitCamera) -> None:
-        if not orbit.same_view(self.orbit):
+        if not orbit.same_view(self.orbit) or orbit.up_axis != self.orbit.up_axis:
             self.orbit = orbit
             self._invalidate()
             self.view_changed.emit()

@@ -53,6 +53,7 @@ class Workflow(QObject):
     def __init__(self, runner: Runner, client, mesh_samples: int = 5000, k: int = 10, parent=None):
         super().__init__(parent)
         self.runner, self.client, self.mesh_samples, self.k = runner, client, mesh_samples, k
+        self.up_axis = "+y"  # the canvas's: a view read back from the server turns about it too
         self.reset()
 
     def reset(self) -> None:
@@ -92,7 +93,7 @@ class Workflow(QObject):
         if record.index in self.views:
             return self.views[record.index]
         cam = convert.camera_from_proto(record.camera)
-        return SketchView(OrbitCamera.from_camera(cam), cam.width, cam.height)
+        return SketchView(OrbitCamera.from_camera(cam, self.up_axis), cam.width, cam.height)
 
     def _start(self, label: str, fn, on_done) -> bool:
         return self.runner.start(label, fn, on_done) is not None

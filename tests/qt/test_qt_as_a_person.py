@@ -350,3 +350,16 @@ def test_a_damaged_file_is_said_in_plain_words(qtbot, offline_window, tmp_path):
     qtbot.waitUntil(lambda: not win.runner.busy, timeout=60_000)
     text = win.banner.label.text()
     assert "cut.ply" in text and "cut short or damaged" in text and "ValueError" not in text, text
+
+
+def test_turntable_about_any_up_axis_round_trips_through_a_camera():
+    from clients.qt_client.camera_control import UP_AXES
+
+    for axis in UP_AXES:
+        for az, el, roll in ((33, -21, 0), (10, 90, 0), (120, 40, 30), (-70, -90, -45)):
+            orbit = OrbitCamera(az, el, 3.1, (0.1, 0.2, 0.3), axis, roll)
+            cam = orbit.camera(64, 64)
+            assert abs(cam.direction @ np.asarray(cam.up)) < 1e-9  # the up vector never degenerates
+            back = OrbitCamera.from_camera(cam, axis)
+            assert back.same_view(orbit), (axis, az, el, roll, back)
+    assert np.allclose(OrbitCamera(up_axis="+z").camera(8, 8).view_matrix()[1, :3], (0, 0, 1))
