@@ -25,9 +25,11 @@ RUN apt-get update \
 WORKDIR /app
 
 # Dependencies first, in their own layer: a source change does not reinstall them. The list is
-# pyproject.toml's [project] dependencies, pinned by constraints.txt as `make setup` does.
+# pyproject.toml's [project] dependencies and its `scans` extra (the services read LAS/LAZ/E57
+# clouds), pinned by constraints.txt as `make setup` does.
 COPY pyproject.toml constraints.txt ./
-RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" \
+RUN python -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; \
+print('\n'.join(p['dependencies'] + p['optional-dependencies']['scans']))" \
         > /tmp/requirements.txt \
     && pip install -c constraints.txt -r /tmp/requirements.txt \
     && rm /tmp/requirements.txt
@@ -46,7 +48,7 @@ COPY simulation ./simulation
 COPY bench ./bench
 RUN pip install -c constraints.txt --no-deps . \
     && cloudsketch --help > /dev/null \
-    && python -c "import open3d, faiss, cv2, grpc_health.v1.health; from importlib.metadata import entry_points as ep; \
+    && python -c "import open3d, faiss, cv2, grpc_health.v1.health, laspy, lazrs, pye57; from importlib.metadata import entry_points as ep; \
 from services.core.plugins import GROUPS; assert all(ep(group=g) for g in GROUPS)" \
     && python -c "import trimesh; from services.core.camera import Camera; \
 from services.render.pyrender_renderer import PyrenderRenderer as R; \

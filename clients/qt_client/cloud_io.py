@@ -1,4 +1,4 @@
-"""Reading what "Import point cloud" accepts: clouds (ply, pcd, xyz) and meshes sampled to points.
+"""Reading what "Import point cloud" accepts: clouds (ply, pcd, xyz, las, laz, e57) and meshes sampled to points.
 
 A PLY with faces is a mesh and is sampled like off/obj; one without is a cloud. Sampling keeps
 the import sparse (the paper's input), reproducibly (a fixed seed).
@@ -13,11 +13,13 @@ import numpy as np
 
 from services.core import formats
 
-CLOUD_FORMATS = ("ply", "pcd", "xyz")
+CLOUD_FORMATS = ("ply", "pcd", "xyz", "las", "laz", "e57")  # las, laz, e57: the `scans` extra
 MESH_FORMATS = ("off", "obj", "stl", "glb")
+_CLOUDS = " ".join(f"*.{f}" for f in CLOUD_FORMATS)
+_MESHES = " ".join(f"*.{f}" for f in (*MESH_FORMATS, "ply"))
 FILE_FILTER = (
-    "Point clouds and meshes (*.ply *.pcd *.xyz *.off *.obj *.stl *.glb);;"
-    "Point clouds (*.ply *.pcd *.xyz);;Meshes (*.off *.obj *.ply *.stl *.glb);;All files (*)"
+    f"Point clouds and meshes ({_CLOUDS} {' '.join(f'*.{f}' for f in MESH_FORMATS)});;"
+    f"Point clouds ({_CLOUDS});;Meshes ({_MESHES});;Scans (*.las *.laz *.e57);;All files (*)"
 )
 
 

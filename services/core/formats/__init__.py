@@ -7,7 +7,7 @@ order is the order formats() lists and the model store prefers between files of 
 """
 
 # isort: off
-from . import mesh_trimesh, off, ply, pcd, xyz, f32, png, jpeg  # noqa: F401  (registration, in this order)
+from . import mesh_trimesh, off, ply, pcd, xyz, f32, las, e57, png, jpeg  # noqa: F401  (registration, in this order)
 
 # isort: on
 from .png import encode_png
