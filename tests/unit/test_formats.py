@@ -9,7 +9,7 @@ import zlib
 import numpy as np
 import pytest
 import trimesh
-from PIL import Image
+from PIL import Image, ImageFile
 
 from services.core import formats
 from services.core.formats import (
@@ -52,10 +52,14 @@ def png_bytes(array: np.ndarray, fmt: str = "PNG", **save) -> bytes:
     return buf.getvalue()
 
 
+def png_chunk(kind: bytes, body: bytes) -> bytes:
+    return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+
+
 def png_header(width: int, height: int) -> bytes:
-    """A PNG that is only a signature and an IHDR chunk: decoding it would fail."""
-    ihdr = b"IHDR" + struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + ihdr + struct.pack(">I", zlib.crc32(ihdr))
+    """A PNG of a signature, an IHDR and a few bytes of IDAT: Pillow opens it, decoding it would fail."""
+    ihdr = png_chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0))
+    return b"\x89PNG\r\n\x1a\n" + ihdr + png_chunk(b"IDAT", zlib.compress(b"\0" * 64)) + png_chunk(b"IEND", b"")
 
 
 # --- limits ----------------------------------------------------------------------------------
@@ -220,6 +224,10 @@ def test_mesh_ply_works_as_cloud(sphere):
 def test_cloud_empty_rejected(fmt):
     with pytest.raises(InvalidInput, match=f"scan.{fmt}: "):
         load_point_cloud(b"", fmt=fmt, name=f"scan.{fmt}")
+    if fmt == "ply":  # Open3D writes no PLY of no points
+        with pytest.raises(InvalidInput, match="export_point_cloud: no points to write"):
+            export_point_cloud(np.empty((0, 3)), fmt)
+        return
     with pytest.raises(InvalidInput, match="no points"):
         load_point_cloud(export_point_cloud(np.empty((0, 3)), fmt), fmt=fmt, name="empty")
 
@@ -300,8 +308,8 @@ def test_pcd_points_limit_checked_from_header():
 
 
 def test_unknown_cloud_format():
-    with pytest.raises(InvalidInput, match=r"unknown point cloud input format 'las' \(known: ply, pcd"):
-        load_point_cloud(b"...", fmt="las", name="scan.las")
+    with pytest.raises(InvalidInput, match=r"unknown point cloud input format 'rcp' \(known: ply, pcd"):
+        load_point_cloud(b"...", fmt="rcp", name="scan.rcp")
 
 
 def test_register_adds_a_format_in_one_line(restore_registry, cloud):
@@ -397,7 +405,7 @@ def test_image_pixel_limit_checked_before_decoding(monkeypatch):
     def no_decode(*args, **kwargs):
         raise AssertionError("the decoder must not run")
 
-    monkeypatch.setattr(Image, "open", no_decode)
+    monkeypatch.setattr(ImageFile.ImageFile, "load", no_decode)
     with pytest.raises(LimitExceeded) as info:
         load_image(png_header(100_000, 100_000), name="bomb.png")
     assert info.value.value == 10**10 and info.value.limit == Limits().max_image_pixels
@@ -408,9 +416,26 @@ def test_jpeg_pixel_limit_from_frame_header(monkeypatch, rgb):
     data = bytearray(png_bytes(rgb, "JPEG"))
     sof = data.index(b"\xff\xc0")
     data[sof + 5 : sof + 9] = struct.pack(">HH", 60000, 60000)  # height, width
-    monkeypatch.setattr(Image, "open", lambda *a, **k: pytest.fail("decoded"))
+    monkeypatch.setattr(ImageFile.ImageFile, "load", lambda *a, **k: pytest.fail("decoded"))
     with pytest.raises(LimitExceeded, match="60000x60000"):
         load_image(bytes(data))
+
+
+def test_pillow_decompression_bomb_cap_holds_above_it(monkeypatch, rgb):
+    """A limit set above Pillow's own cap does not lift it: the refusal names the cap."""
+    monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 500)  # cap 1000 pixels < 30x40
+    monkeypatch.setattr(ImageFile.ImageFile, "load", lambda *a, **k: pytest.fail("decoded"))
+    for data in (encode_png(rgb), png_bytes(rgb, "JPEG")):
+        with pytest.raises(LimitExceeded, match="sketch pixels: 1200 exceeds the limit of 1000.*decompression-bomb"):
+            load_image(data, name="sketch", limits=Limits(max_image_pixels=10**6))
+
+
+@pytest.mark.parametrize("fmt, header", [("PNG", "IHDR"), ("JPEG", "frame header")])
+def test_image_cut_inside_its_header_rejected(rgb, fmt, header):
+    data = png_bytes(rgb, fmt)
+    for cut in (9, 20, 30):
+        with pytest.raises(InvalidInput, match=f"sketch: corrupt or truncated {fmt} \\(no {header}"):
+            load_image(data[:cut], name="sketch")
 
 
 def test_image_pixel_limit_on_a_real_image(rgb):

@@ -1,44 +1,54 @@
 """Image decoding through Pillow, shared by the PNG and JPEG loaders.
 
-A format module supplies how to read width and height from its header; the pixel limit is
-checked from that alone, before Pillow allocates or decodes anything.
+Pillow opens an image lazily: its format plugin parses the header (size, mode) and decodes no
+pixel until load(). The pixel limit is checked from that size, before anything is allocated.
 """
 
 from __future__ import annotations
 
 import io
-from collections.abc import Callable
 
 import numpy as np
-from PIL import Image, ImageOps
+from PIL import Image, ImageFile, ImageOps
 
 from services.core.limits import InvalidInput, LimitExceeded, Limits, check
 
 from .registry import Loader, describe
 
 
-def pillow_loader(fmt: str, size_of: Callable[[bytes, str], tuple[int, int]]) -> Loader[np.ndarray]:
+def pillow_loader(plugin: type[ImageFile.ImageFile], header: str) -> Loader[np.ndarray]:
+    """A loader for one Pillow format plugin; `header` names what holds the size (for errors)."""
+    fmt = plugin.format
+
     def load(data: bytes, name: str, limits: Limits) -> np.ndarray:
-        width, height = size_of(data, name)
+        im = _open(plugin, data, name, header)
+        width, height = im.size
         if width == 0 or height == 0:
             raise InvalidInput(name, f"{fmt} header gives an empty image ({width}x{height})")
-        # Checked from the header alone, before Pillow allocates or decodes anything.
         check(f"{name} pixels", width * height, limits.max_image_pixels, f"{width}x{height}, max_image_pixels")
-        return _decode(data, name, fmt, width * height)
+        if Image.MAX_IMAGE_PIXELS is not None:  # Pillow's own cap still holds when the limit is above it
+            check(f"{name} pixels", width * height, 2 * Image.MAX_IMAGE_PIXELS, "Pillow's decompression-bomb cap")
+        return _decode(im, name, fmt)
 
     return load
 
 
-def _decode(data: bytes, name: str, fmt: str, pixels: int) -> np.ndarray:
+def _open(plugin: type[ImageFile.ImageFile], data: bytes, name: str, header: str) -> ImageFile.ImageFile:
+    """The plugin's lazy open, as Image.open runs it once it has picked the format; Image.open
+    would also refuse a size past Pillow's cap before the configured limit could name it."""
     try:
-        with Image.open(io.BytesIO(data), formats=[fmt]) as im:
+        return plugin(io.BytesIO(data))
+    except Exception as exc:  # SyntaxError, OSError, struct.error, ... from a cut or garbled header
+        raise InvalidInput(name, f"corrupt or truncated {plugin.format} (no {header} Pillow can read)") from exc
+
+
+def _decode(im: ImageFile.ImageFile, name: str, fmt: str | None) -> np.ndarray:
+    try:
+        with im:
             im.load()
             return _to_array(_upright(im))
-    except Image.UnidentifiedImageError as exc:
-        raise InvalidInput(name, f"corrupt or truncated {fmt} image (the decoder rejects it)") from exc
-    except Image.DecompressionBombError as exc:  # only when limits exceed Pillow's own cap
-        assert Image.MAX_IMAGE_PIXELS is not None  # Pillow raises it only while its cap is set
-        raise LimitExceeded(f"{name} pixels", pixels, 2 * Image.MAX_IMAGE_PIXELS, "Pillow's cap") from exc
+    except (LimitExceeded, InvalidInput):
+        raise
     except Exception as exc:  # Pillow raises OSError, SyntaxError, ValueError, struct.error...
         raise InvalidInput(name, f"corrupt or truncated {fmt} image ({describe(exc)})") from exc
 

@@ -41,7 +41,7 @@ def _check_length(header, declared: int, size: int, name: str) -> None:
     need = header.offset_to_point_data + declared * header.point_format.size
     if size < need:
         raise InvalidInput(
-            name, f"truncated LAS: {declared} points need {need} bytes (header and point records), the file holds {size}"
+            name, f"truncated LAS: {declared} points need {need} bytes (header and records), the file holds {size}"
         )
 
 
@@ -49,7 +49,9 @@ def _export_las(pts: np.ndarray, compress: bool = False) -> bytes:
     laspy = scan_library("laspy", "LAS/LAZ")
     # Point format 0, LAS 1.4: coordinates only, as int32 steps of 0.1 mm from the minimum corner.
     if not np.isfinite(pts).all():
-        raise InvalidInput("export_point_cloud", "LAS stores integer coordinates: NaN or infinite points cannot be written")
+        raise InvalidInput(
+            "export_point_cloud", "LAS holds integer coordinates: NaN or infinite points cannot be written"
+        )
     low = pts.min(axis=0) if len(pts) else np.zeros(3)
     span = float((pts.max(axis=0) - low).max()) if len(pts) else 0.0
     header = laspy.LasHeader(point_format=0, version="1.4")

@@ -1,6 +1,10 @@
-"""PLY: meshes (through trimesh, after the header's face count is checked) and point clouds."""
+"""PLY: meshes and point clouds read through trimesh after the header's counts are checked
+(trimesh pads a truncated ASCII body with zeros), clouds written through Open3D."""
 
 from __future__ import annotations
+
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -50,12 +54,18 @@ def _load_cloud(data: bytes, name: str, limits: Limits) -> np.ndarray:
 
 
 def _export_cloud(pts: np.ndarray) -> bytes:
-    # Doubles keep large coordinates (e.g. UTM metres) exact in the user's units.
-    header = (
-        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(pts)}\n"
-        "property double x\nproperty double y\nproperty double z\nend_header\n"
-    )
-    return header.encode() + pts.astype("<f8").tobytes()
+    """Binary PLY through Open3D, whose doubles keep large coordinates (e.g. UTM metres) exact in
+    the user's units (trimesh writes float32). Open3D writes PLY only to a file."""
+    import open3d as o3d  # heavy; only this exporter needs it here
+
+    if len(pts) == 0:
+        raise InvalidInput("export_point_cloud", "no points to write (Open3D writes no empty PLY)")
+    with tempfile.TemporaryDirectory(prefix="cloudsketch-ply-") as tmp:
+        path = Path(tmp) / "cloud.ply"
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(pts, dtype=np.float64)))
+        if not o3d.io.write_point_cloud(path, cloud, write_ascii=False):
+            raise InvalidInput("export_point_cloud", f"Open3D could not write a PLY of {len(pts)} points")
+        return path.read_bytes()
 
 
 register(MESH, "ply", _load_mesh)  # replaces mesh_trimesh's loader; its exporter and place in the order stay

@@ -1,12 +1,11 @@
-"""PNG images: loaded through Pillow after the IHDR size is checked; encode_png writes them."""
+"""PNG images: loaded through Pillow (the IHDR size checked before decoding); encode_png writes them."""
 
 from __future__ import annotations
 
 import io
-import struct
 
 import numpy as np
-from PIL import Image
+from PIL import Image, PngImagePlugin
 
 from services.core.limits import InvalidInput
 
@@ -30,10 +29,5 @@ def encode_png(array: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def _png_size(data: bytes, name: str) -> tuple[int, int]:
-    if len(data) < 24 or data[12:16] != b"IHDR":
-        raise InvalidInput(name, "corrupt or truncated PNG (no IHDR header)")
-    return struct.unpack(">II", data[16:24])
-
-
-register(IMAGE, "png", pillow_loader("PNG", _png_size), exporter=encode_png, magic=(b"\x89PNG\r\n\x1a\n",))
+_load_png = pillow_loader(PngImagePlugin.PngImageFile, "IHDR header")
+register(IMAGE, "png", _load_png, exporter=encode_png, magic=(b"\x89PNG\r\n\x1a\n",))
