@@ -10,15 +10,20 @@ import io
 
 import numpy as np
 
+from services.core.errors import ServiceError
 from services.core.limits import InvalidInput, Limits, check
 
-from .registry import POINT_CLOUD, describe, register
-from .scans import first_line, scan_library
+from .registry import POINT_CLOUD, Loader, describe, register
+from .scans import first_line, missing, scan_library
 
 
-def _load_las(data: bytes, name: str, limits: Limits) -> np.ndarray:
+def _las_loader(registered: str) -> Loader[np.ndarray]:
+    return lambda data, name, limits: _load_las(data, name, limits, registered)
+
+
+def _load_las(data: bytes, name: str, limits: Limits, fmt: str) -> np.ndarray:
+    """fmt: the name errors use until the header says whether the points are compressed."""
     laspy = scan_library("laspy", "LAS/LAZ")
-    fmt = "LAZ" if name.lower().endswith(".laz") else "LAS"
     try:
         with laspy.open(io.BytesIO(data)) as reader:
             declared = int(reader.header.point_count)
@@ -28,9 +33,13 @@ def _load_las(data: bytes, name: str, limits: Limits) -> np.ndarray:
                 _check_length(reader.header, declared, len(data), name)
             points = reader.read_points(declared)
             xyz = np.stack([np.asarray(points.x), np.asarray(points.y), np.asarray(points.z)], axis=1)
+    except ServiceError:  # the limit and the length check, raised inside the reader's block
+        raise
+    except ImportError as exc:  # laspy imports its LAZ backend when it meets compressed points
+        raise missing("lazrs", "LAZ") from exc
     except laspy.errors.LaspyException as exc:
         raise InvalidInput(name, f"not a valid {fmt} file ({first_line(exc)})") from exc
-    except (ValueError, RuntimeError, OSError, EOFError) as exc:  # numpy and lazrs on a cut file
+    except Exception as exc:  # numpy, lazrs (a RuntimeError) and struct errors from a cut or garbled file
         raise InvalidInput(name, f"corrupt or truncated {fmt} point data ({describe(exc)})") from exc
     if len(xyz) != declared:
         raise InvalidInput(name, f"truncated {fmt}: the header declares {declared} points, the file holds {len(xyz)}")
@@ -64,5 +73,5 @@ def _export_las(pts: np.ndarray, compress: bool = False) -> bytes:
     return buf.getvalue()
 
 
-register(POINT_CLOUD, "las", _load_las, exporter=_export_las, magic=(b"LASF",))
-register(POINT_CLOUD, "laz", _load_las, exporter=lambda pts: _export_las(pts, compress=True))
+register(POINT_CLOUD, "las", _las_loader("LAS"), exporter=_export_las, magic=(b"LASF",))
+register(POINT_CLOUD, "laz", _las_loader("LAZ"), exporter=lambda pts: _export_las(pts, compress=True))

@@ -15,10 +15,14 @@ def scan_library(module: str, fmt: str) -> ModuleType:
     try:
         return importlib.import_module(module)
     except ImportError as exc:
-        raise FailedPrecondition(
-            f"reading {fmt} needs {module.split('.')[0]}, which this installation lacks: "
-            f"install cloudsketch[{EXTRA}] (pip install 'cloudsketch[{EXTRA}]')"
-        ) from exc
+        raise missing(module, fmt) from exc
+
+
+def missing(package: str, fmt: str) -> FailedPrecondition:
+    return FailedPrecondition(
+        f"reading {fmt} needs {package}, which this installation lacks: "
+        f"install the {EXTRA} extra (pip install 'cloudsketch[{EXTRA}]')"
+    )
 
 
 def first_line(exc: BaseException) -> str:
