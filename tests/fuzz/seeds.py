@@ -39,7 +39,7 @@ def mesh_seeds() -> dict[str, list[bytes]]:
 @functools.cache
 def cloud_seeds() -> dict[str, list[bytes]]:
     pts = _cloud()
-    seeds = {fmt: [formats.export_point_cloud(pts, fmt)] for fmt in ("ply", "pcd", "xyz", "f32")}
+    seeds = {fmt: [formats.export_point_cloud(pts, fmt)] for fmt in ("ply", "pcd", "xyz", "f32", "las", "laz", "e57")}
     seeds["pcd"] += [_ascii_pcd(pts), _compressed_pcd(pts)]
     return seeds
 

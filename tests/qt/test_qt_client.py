@@ -245,6 +245,32 @@ def test_a_server_error_is_shown_and_the_sketch_survives(qtbot, window, tmp_path
     shot(window, "error")
 
 
+@pytest.mark.parametrize("fmt", ["las", "e57"])
+def test_a_scanner_file_is_imported_through_the_window(qtbot, window, stack, tmp_path, fmt):
+    """LAS (laspy) and E57 (pye57) from a scanner's export: on the canvas and in the session; the
+    same file cut short is refused in the banner, naming the file and its format."""
+    from clients.session_client import SessionClient
+    from tests.unit.test_formats_scans import laspy_file, pye57_file, xyz
+
+    rng = np.random.default_rng(8)
+    points = rng.normal(size=(1200, 3)) * [1.5, 0.8, 1.0] + [512_300.0, 5_402_100.0, 310.0]
+    data = laspy_file(points) if fmt == "las" else pye57_file(tmp_path, [{"data": xyz(points)}])
+    scan = tmp_path / f"station.{fmt}"
+    scan.write_bytes(data)
+    assert window.import_cloud(str(scan))
+    wait_idle(qtbot, window)
+    info = SessionClient(stack.addresses["session"], TOKEN).info(window.workflow.session_id)
+    assert info.cloud_points == 1200 and len(window.canvas.cloud) == 1200
+    assert np.abs(window.canvas.cloud).max() <= 1.0 + 1e-6
+    cut = tmp_path / f"cut.{fmt}"
+    cut.write_bytes(data[: len(data) // 2])
+    window.import_cloud(str(cut))
+    qtbot.waitUntil(lambda: not window.runner.busy, timeout=CALL_MS)
+    assert window.banner.isVisible()
+    text = window.banner.label.text()
+    assert f"cut.{fmt}" in text and fmt.upper() in text, text
+
+
 def test_cancel_drops_the_late_result(qtbot, window):
     window.act_brush.trigger()
     drag(window.canvas, [(100, 100), (200, 200), (300, 120)])
@@ -429,7 +455,7 @@ def test_import_reads_clouds_and_samples_meshes(tmp_path, database):
     from services.core import formats
 
     pts = np.random.default_rng(4).normal(size=(300, 3))
-    for fmt in ("ply", "pcd", "xyz"):
+    for fmt in ("ply", "pcd", "xyz", "las", "laz", "e57"):
         (tmp_path / f"c.{fmt}").write_bytes(formats.export_point_cloud(pts, fmt))
         got, _ = load_points(tmp_path / f"c.{fmt}")
         assert np.allclose(got, pts, atol=1e-4), fmt

@@ -274,6 +274,42 @@ def test_f32_length_must_be_whole_triplets():
         load_point_cloud(b"\0" * 13, fmt="f32", name="scan.f32")
 
 
+def compressed_pcd(points: np.ndarray) -> tuple[bytes, int]:
+    """A binary_compressed PCD written by pypcd4, and the offset of its two block sizes."""
+    from pypcd4 import Encoding, PointCloud
+
+    buf = io.BytesIO()
+    PointCloud.from_xyz_points(points.astype(np.float32)).save(buf, encoding=Encoding.BINARY_COMPRESSED)
+    data = buf.getvalue()
+    return data, data.index(b"DATA binary_compressed\n") + len(b"DATA binary_compressed\n")
+
+
+def test_pcd_compressed_block_sizes_checked_before_allocating(monkeypatch):
+    grid = np.indices((10, 10, 5)).reshape(3, -1).T * 0.25  # compressible: pypcd4 writes random data uncompressed
+    data, at = compressed_pcd(grid)
+    np.testing.assert_allclose(load_point_cloud(data, fmt="pcd"), grid)
+    packed, unpacked = struct.unpack_from("<II", data, at)
+    assert unpacked == 500 * 12
+    import lzf
+
+    monkeypatch.setattr(lzf, "decompress", lambda *a: pytest.fail("decompressed"))
+    bomb = data[:at] + struct.pack("<II", packed, 2**32 - 1) + data[at + 8 :]
+    with pytest.raises(InvalidInput, match="scan.pcd: corrupt PCD binary_compressed data: 4294967295 bytes declared"):
+        load_point_cloud(bomb, fmt="pcd", name="scan.pcd")
+    overlong = data[:at] + struct.pack("<II", packed + 100, unpacked) + data[at + 8 :]
+    with pytest.raises(InvalidInput, match="scan.pcd: truncated PCD binary_compressed data"):
+        load_point_cloud(overlong, fmt="pcd", name="scan.pcd")
+    dense = data[:at] + struct.pack("<II", 10, unpacked) + data[at + 8 :]
+    with pytest.raises(InvalidInput, match="10 bytes cannot expand to 6000"):
+        load_point_cloud(dense, fmt="pcd", name="scan.pcd")
+
+
+def test_pcd_cut_at_a_record_is_not_a_smaller_cloud(cloud):
+    data = export_point_cloud(cloud, "pcd")
+    with pytest.raises(InvalidInput, match="scan.pcd: truncated PCD: header declares 500 points, data holds 499"):
+        load_point_cloud(data[:-12], fmt="pcd", name="scan.pcd")
+
+
 def test_pcd_garbage_rejected():
     with pytest.raises(InvalidInput, match="scan.pcd: not a PCD file"):
         load_point_cloud(b"\x00" * 100, fmt="pcd", name="scan.pcd")
