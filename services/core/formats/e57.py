@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from services.core.errors import ServiceError
 from services.core.limits import InvalidInput, Limits, check
 
 from .registry import POINT_CLOUD, describe, register
@@ -46,9 +47,11 @@ def _read_scans(e57, pye57, name: str, limits: Limits) -> np.ndarray:
         for i in range(e57.scan_count):
             scan = e57.read_scan(i, ignore_missing_fields=True)
             parts.append(np.stack([scan["cartesianX"], scan["cartesianY"], scan["cartesianZ"]], axis=1))
+    except ServiceError:  # the limit
+        raise
     except pye57.libe57.E57Exception as exc:
         raise InvalidInput(name, f"corrupt or truncated E57 ({first_line(exc)})") from exc
-    except (KeyError, ValueError, IndexError) as exc:  # a scan without x, y, z or range, azimuth, elevation
+    except Exception as exc:  # pye57 on a scan without x, y, z or range, azimuth, elevation, or a bad pose
         raise InvalidInput(name, f"E57 scan without readable coordinates ({describe(exc)})") from exc
     return np.concatenate(parts).astype(np.float64) if parts else np.empty((0, 3))
 
