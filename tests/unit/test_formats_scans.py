@@ -139,6 +139,17 @@ def test_las_header_count_over_the_limit_reads_nothing(cloud, monkeypatch):
         formats.load_point_cloud(bytes(data), fmt="las")
 
 
+@pytest.mark.parametrize("compress", [False, True])
+def test_las_vlr_count_that_cannot_fit_is_refused_at_once(cloud, compress):
+    """laspy would make four billion empty records from this header (hours) before giving up."""
+    data = bytearray(laspy_file(cloud, compress=compress))
+    data[100:104] = (2**32 - 1).to_bytes(4, "little")
+    with pytest.raises(
+        InvalidInput, match="site.la.: corrupt LA. header: 4294967295 variable-length records cannot fit"
+    ):
+        formats.load_point_cloud(bytes(data), name=f"site.{'laz' if compress else 'las'}")
+
+
 def test_las_nan_cannot_be_written(cloud):
     cloud[3] = np.nan
     with pytest.raises(InvalidInput, match="export_point_cloud: LAS holds integer coordinates"):

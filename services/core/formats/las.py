@@ -7,6 +7,7 @@ point count is checked against max_points before any point is read.
 from __future__ import annotations
 
 import io
+import struct
 
 import numpy as np
 
@@ -17,6 +18,26 @@ from .registry import POINT_CLOUD, Loader, describe, register
 from .scans import first_line, missing, scan_library
 
 
+# Fixed fields of every LAS version's public header block (little-endian): its size (u16 at 94),
+# the offset of the point data (u32 at 96) and the count of variable-length records (u32 at 100).
+_HEADER_FIELDS = struct.Struct("<HII")
+_VLR_HEADER_BYTES = 54
+
+
+def _check_vlr_count(data: bytes, name: str, fmt: str) -> None:
+    """laspy reads as many VLRs as the header counts, making each from empty bytes once the file
+    ends: a count of 4 billion is hours of work. Every VLR lies between the header and the points."""
+    if not data.startswith(b"LASF") or len(data) < 94 + _HEADER_FIELDS.size:
+        return  # not LAS, or too short: laspy's own refusal says so
+    header_size, point_offset, vlrs = _HEADER_FIELDS.unpack_from(data, 94)
+    room = point_offset - header_size
+    if vlrs * _VLR_HEADER_BYTES > room:
+        raise InvalidInput(
+            name,
+            f"corrupt {fmt} header: {vlrs} variable-length records cannot fit in the {room} bytes before the points",
+        )
+
+
 def _las_loader(registered: str) -> Loader[np.ndarray]:
     return lambda data, name, limits: _load_las(data, name, limits, registered)
 
@@ -24,6 +45,7 @@ def _las_loader(registered: str) -> Loader[np.ndarray]:
 def _load_las(data: bytes, name: str, limits: Limits, fmt: str) -> np.ndarray:
     """fmt: the name errors use until the header says whether the points are compressed."""
     laspy = scan_library("laspy", "LAS/LAZ")
+    _check_vlr_count(data, name, fmt)
     try:
         with laspy.open(io.BytesIO(data)) as reader:
             declared = int(reader.header.point_count)
