@@ -17,7 +17,6 @@ from services.core.limits import InvalidInput, Limits, check
 from .registry import POINT_CLOUD, Loader, describe, register
 from .scans import first_line, missing, scan_library
 
-
 # Fixed fields of every LAS version's public header block (little-endian): its size (u16 at 94),
 # the offset of the point data (u32 at 96) and the count of variable-length records (u32 at 100).
 _HEADER_FIELDS = struct.Struct("<HII")
