@@ -310,6 +310,12 @@ def test_pcd_cut_at_a_record_is_not_a_smaller_cloud(cloud):
         load_point_cloud(data[:-12], fmt="pcd", name="scan.pcd")
 
 
+def test_pcd_fields_and_types_of_unequal_length_rejected():
+    header = b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA binary\n"
+    with pytest.raises(InvalidInput, match="scan.pcd: bad PCD header"):
+        load_point_cloud(header + b"\0" * 12, fmt="pcd", name="scan.pcd")
+
+
 def test_pcd_garbage_rejected():
     with pytest.raises(InvalidInput, match="scan.pcd: not a PCD file"):
         load_point_cloud(b"\x00" * 100, fmt="pcd", name="scan.pcd")

@@ -141,13 +141,19 @@ def test_las_header_count_over_the_limit_reads_nothing(cloud, monkeypatch):
 
 @pytest.mark.parametrize("compress", [False, True])
 def test_las_vlr_count_that_cannot_fit_is_refused_at_once(cloud, compress):
-    """laspy would make four billion empty records from this header (hours) before giving up."""
-    data = bytearray(laspy_file(cloud, compress=compress))
+    """laspy would make four billion empty records from these headers (hours) before giving up."""
+    clean = laspy_file(cloud, compress=compress)
+    name = f"site.{'laz' if compress else 'las'}"
+    data = bytearray(clean)
     data[100:104] = (2**32 - 1).to_bytes(4, "little")
     with pytest.raises(
         InvalidInput, match="site.la.: corrupt LA. header: 4294967295 variable-length records cannot fit"
     ):
-        formats.load_point_cloud(bytes(data), name=f"site.{'laz' if compress else 'las'}")
+        formats.load_point_cloud(bytes(data), name=name)
+    data = bytearray(clean)
+    data[243:247] = (2**32 - 1).to_bytes(4, "little")  # LAS 1.4's extended VLRs
+    with pytest.raises(InvalidInput, match="4294967295 extended variable-length records cannot fit"):
+        formats.load_point_cloud(bytes(data), name=name)
 
 
 def test_las_nan_cannot_be_written(cloud):

@@ -17,24 +17,36 @@ from services.core.limits import InvalidInput, Limits, check
 from .registry import POINT_CLOUD, Loader, describe, register
 from .scans import first_line, missing, scan_library
 
-# Fixed fields of every LAS version's public header block (little-endian): its size (u16 at 94),
-# the offset of the point data (u32 at 96) and the count of variable-length records (u32 at 100).
-_HEADER_FIELDS = struct.Struct("<HII")
-_VLR_HEADER_BYTES = 54
+# Fixed fields of the LAS public header block (little-endian), every version: its size (u16 at 94),
+# the offset of the point data (u32 at 96), the count of variable-length records (u32 at 100);
+# from LAS 1.4: the offset of the first extended VLR (u64 at 235) and their count (u32 at 243).
+_VLR_FIELDS = struct.Struct("<HII")
+_EVLR_FIELDS = struct.Struct("<QI")
+_VLR_HEADER_BYTES, _EVLR_HEADER_BYTES = 54, 60
 
 
-def _check_vlr_count(data: bytes, name: str, fmt: str) -> None:
-    """laspy reads as many VLRs as the header counts, making each from empty bytes once the file
-    ends: a count of 4 billion is hours of work. Every VLR lies between the header and the points."""
-    if not data.startswith(b"LASF") or len(data) < 94 + _HEADER_FIELDS.size:
+def _check_record_counts(data: bytes, name: str, fmt: str) -> None:
+    """laspy reads as many (extended) VLRs as the header counts, making each from empty bytes once
+    the file ends: a count of 4 billion is hours of work. VLRs lie between the header and the
+    points (and inside the file), extended ones between their offset and the end of the file."""
+    if not data.startswith(b"LASF") or len(data) < 94 + _VLR_FIELDS.size:
         return  # not LAS, or too short: laspy's own refusal says so
-    header_size, point_offset, vlrs = _HEADER_FIELDS.unpack_from(data, 94)
-    room = point_offset - header_size
+    header_size, point_offset, vlrs = _VLR_FIELDS.unpack_from(data, 94)
+    room = min(point_offset, len(data)) - header_size
     if vlrs * _VLR_HEADER_BYTES > room:
         raise InvalidInput(
             name,
             f"corrupt {fmt} header: {vlrs} variable-length records cannot fit in the {room} bytes before the points",
         )
+    if (data[24], data[25]) >= (1, 4) and header_size >= 235 + _EVLR_FIELDS.size <= len(data):
+        start, evlrs = _EVLR_FIELDS.unpack_from(data, 235)
+        room = max(0, len(data) - start)
+        if evlrs * _EVLR_HEADER_BYTES > room:
+            raise InvalidInput(
+                name,
+                f"corrupt {fmt} header: {evlrs} extended variable-length records cannot fit in the {room} bytes"
+                f" from offset {start}",
+            )
 
 
 def _las_loader(registered: str) -> Loader[np.ndarray]:
@@ -44,7 +56,7 @@ def _las_loader(registered: str) -> Loader[np.ndarray]:
 def _load_las(data: bytes, name: str, limits: Limits, fmt: str) -> np.ndarray:
     """fmt: the name errors use until the header says whether the points are compressed."""
     laspy = scan_library("laspy", "LAS/LAZ")
-    _check_vlr_count(data, name, fmt)
+    _check_record_counts(data, name, fmt)
     try:
         with laspy.open(io.BytesIO(data)) as reader:
             declared = int(reader.header.point_count)

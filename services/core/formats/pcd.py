@@ -42,7 +42,7 @@ def _header(data: bytes, name: str) -> tuple[MetaData, int]:
     except pydantic.ValidationError as exc:
         problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'header'}: {e['msg']}" for e in exc.errors())
         raise InvalidInput(name, f"bad PCD header ({problems})") from exc
-    except (ValueError, TypeError, KeyError) as exc:
+    except (ValueError, TypeError, KeyError, IndexError) as exc:  # FIELDS, SIZE, TYPE, COUNT of unequal length
         raise InvalidInput(name, f"bad PCD header ({describe(exc)})") from exc
     return meta, pos
 
