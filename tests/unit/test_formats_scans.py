@@ -156,6 +156,16 @@ def test_las_vlr_count_that_cannot_fit_is_refused_at_once(cloud, compress):
         formats.load_point_cloud(bytes(data), name=name)
 
 
+def test_laz_chunk_table_larger_than_its_points_is_refused(cloud):
+    """lazrs would try to allocate this table (tens of GB) and abort the process."""
+    data = bytearray(laspy_file(cloud, compress=True))
+    point_offset = int.from_bytes(data[96:100], "little")
+    table = int.from_bytes(data[point_offset : point_offset + 8], "little")
+    data[table + 4 : table + 8] = (2_332_033_025).to_bytes(4, "little")
+    with pytest.raises(InvalidInput, match="site.laz: corrupt LAZ chunk table: 2332033025 chunks for 400 points"):
+        formats.load_point_cloud(bytes(data), name="site.laz")
+
+
 def test_las_nan_cannot_be_written(cloud):
     cloud[3] = np.nan
     with pytest.raises(InvalidInput, match="export_point_cloud: LAS holds integer coordinates"):

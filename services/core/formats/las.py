@@ -62,7 +62,9 @@ def _load_las(data: bytes, name: str, limits: Limits, fmt: str) -> np.ndarray:
             declared = int(reader.header.point_count)
             fmt = "LAZ" if reader.header.are_points_compressed else "LAS"
             check(f"{name} points", declared, limits.max_points, "max_points")  # before reading any
-            if not reader.header.are_points_compressed:
+            if reader.header.are_points_compressed:
+                _check_chunk_count(data, reader.header.offset_to_point_data, declared, name)
+            else:
                 _check_length(reader.header, declared, len(data), name)
             points = reader.read_points(declared)
             xyz = np.stack([np.asarray(points.x), np.asarray(points.y), np.asarray(points.z)], axis=1)
@@ -77,6 +79,19 @@ def _load_las(data: bytes, name: str, limits: Limits, fmt: str) -> np.ndarray:
     if len(xyz) != declared:
         raise InvalidInput(name, f"truncated {fmt}: the header declares {declared} points, the file holds {len(xyz)}")
     return xyz.astype(np.float64)
+
+
+def _check_chunk_count(data: bytes, point_offset: int, declared: int, name: str) -> None:
+    """lazrs allocates the chunk table the file declares before reading it, and aborts the whole
+    process when that fails. The table's offset (i64) opens the point data; its chunk count (u32)
+    follows the table's version there. Every chunk holds at least one point."""
+    if len(data) < point_offset + 8:
+        return  # lazrs reports the missing data itself
+    (table,) = struct.unpack_from("<q", data, point_offset)
+    if 0 < table <= len(data) - 8:
+        (chunks,) = struct.unpack_from("<I", data, table + 4)
+        if chunks > declared + 1:
+            raise InvalidInput(name, f"corrupt LAZ chunk table: {chunks} chunks for {declared} points")
 
 
 def _check_length(header, declared: int, size: int, name: str) -> None:
