@@ -166,6 +166,14 @@ def test_laz_chunk_table_larger_than_its_points_is_refused(cloud):
         formats.load_point_cloud(bytes(data), name="site.laz")
 
 
+def test_laz_chunk_size_lazrs_cannot_allocate_is_refused(cloud):
+    data = bytearray(laspy_file(cloud, compress=True))
+    chunk_size = data.index((50_000).to_bytes(4, "little"), 375)  # in the LASzip VLR's payload
+    data[chunk_size : chunk_size + 4] = (1_996_538_704).to_bytes(4, "little")
+    with pytest.raises(InvalidInput, match="site.laz: corrupt LAZ header: chunks of 1996538704 points"):
+        formats.load_point_cloud(bytes(data), name="site.laz")
+
+
 def test_las_nan_cannot_be_written(cloud):
     cloud[3] = np.nan
     with pytest.raises(InvalidInput, match="export_point_cloud: LAS holds integer coordinates"):

@@ -64,6 +64,7 @@ def _load_las(data: bytes, name: str, limits: Limits, fmt: str) -> np.ndarray:
             check(f"{name} points", declared, limits.max_points, "max_points")  # before reading any
             if reader.header.are_points_compressed:
                 _check_chunk_count(data, reader.header.offset_to_point_data, declared, name)
+                _check_chunk_size(reader.header.vlrs, name)
             else:
                 _check_length(reader.header, declared, len(data), name)
             points = reader.read_points(declared)
@@ -74,7 +75,9 @@ def _load_las(data: bytes, name: str, limits: Limits, fmt: str) -> np.ndarray:
         raise missing("lazrs", "LAZ") from exc
     except laspy.errors.LaspyException as exc:
         raise InvalidInput(name, f"not a valid {fmt} file ({first_line(exc)})") from exc
-    except Exception as exc:  # numpy, lazrs (a RuntimeError) and struct errors from a cut or garbled file
+    except BaseException as exc:  # numpy, lazrs and struct errors; a lazrs panic is a BaseException
+        if not isinstance(exc, Exception) and type(exc).__name__ != "PanicException":
+            raise  # KeyboardInterrupt, SystemExit
         raise InvalidInput(name, f"corrupt or truncated {fmt} point data ({describe(exc)})") from exc
     if len(xyz) != declared:
         raise InvalidInput(name, f"truncated {fmt}: the header declares {declared} points, the file holds {len(xyz)}")
@@ -92,6 +95,20 @@ def _check_chunk_count(data: bytes, point_offset: int, declared: int, name: str)
         (chunks,) = struct.unpack_from("<I", data, table + 4)
         if chunks > declared + 1:
             raise InvalidInput(name, f"corrupt LAZ chunk table: {chunks} chunks for {declared} points")
+
+
+_MAX_CHUNK_POINTS = 1_000_000  # LASzip writes 50,000; lazrs allocates a chunk's records up front
+_VARIABLE_CHUNKS = 0xFFFFFFFF
+
+
+def _check_chunk_size(vlrs, name: str) -> None:
+    """The LASzip VLR's chunk size (u32 at byte 12 of its payload) sizes lazrs's buffer."""
+    for vlr in vlrs:
+        if type(vlr).__name__ == "LasZipVlr":
+            payload = vlr.record_data_bytes()
+            (size,) = struct.unpack_from("<I", payload, 12) if len(payload) >= 16 else (0,)
+            if _MAX_CHUNK_POINTS < size != _VARIABLE_CHUNKS:
+                raise InvalidInput(name, f"corrupt LAZ header: chunks of {size} points (LASzip writes 50000)")
 
 
 def _check_length(header, declared: int, size: int, name: str) -> None:
