@@ -9,6 +9,11 @@ A refused call never reached its handler: its RESOURCE_EXHAUSTED advises, in tra
 (services.core.errors.retry_advice), when to try again, and the clients' retry policy
 (services.core.service_config) does, for any method. A call that waits past its deadline ends
 DEADLINE_EXCEEDED without running.
+
+A call is refused at once, too, when it could only finish past its deadline: when the calls ahead
+of it (measured duration, turns free) would take longer than its deadline leaves for it to wait
+and run. It gets the same RESOURCE_EXHAUSTED and advice, while there is still time to try again or
+elsewhere, instead of waiting in vain. A call that would start at once always runs.
 """
 
 from __future__ import annotations
@@ -32,11 +37,9 @@ _RETRY_AFTER_MS = (50, 30_000)  # the bounds of the advised wait
 class Overloaded(ResourceExhausted):
     """Every place for an expensive call is taken; retry_after_ms says when one is likely free."""
 
-    def __init__(self, method: str, capacity: int, retry_after_ms: int):
+    def __init__(self, method: str, why: str, retry_after_ms: int):
         self.retry_after_ms = retry_after_ms
-        super().__init__(
-            f"{method}: the server is busy ({capacity} expensive calls running or queued); retry in {retry_after_ms} ms"
-        )
+        super().__init__(f"{method}: the server is busy ({why}); retry in {retry_after_ms} ms")
 
 
 class Admission:
@@ -48,7 +51,7 @@ class Admission:
         self._lock = threading.Lock()
         self._admitted = 0  # running or waiting
         self._running = 0
-        self._mean_s = _FIRST_ESTIMATE_S
+        self.mean_s = _FIRST_ESTIMATE_S  # a call's duration: a running mean of the measured ones
         self._rng = rng or random.Random()
 
     @property
@@ -64,18 +67,38 @@ class Admission:
         """Admitted calls waiting for a turn (services.core.metrics shows both)."""
         return max(self._admitted - self._running, 0)
 
+    def expected_wait_s(self) -> float:
+        """How long a call admitted now would wait for its turn: the calls ahead of it beyond the free
+        turns, each taking the measured mean, `in_flight` at a time."""
+        ahead = self._admitted - self.in_flight + 1
+        return self.mean_s * max(ahead, 0) / self.in_flight
+
+    def _refusal(self, remaining_s: float | None) -> str | None:
+        """Why a call with `remaining_s` left may not be admitted now, or None (caller holds the lock)."""
+        if self._admitted >= self.capacity:
+            return f"{self.capacity} expensive calls running or queued"
+        wait_s = self.expected_wait_s()
+        if remaining_s is not None and wait_s > 0 and wait_s + self.mean_s > remaining_s:
+            return (
+                f"{self.queued} calls queued: expected to wait {wait_s:.1f} s and run {self.mean_s:.1f} s, "
+                f"past the call's deadline in {remaining_s:.1f} s"
+            )
+        return None
+
     def retry_after_ms(self) -> int:
         """About when the calls admitted now will have run, jittered so refused clients come back apart."""
-        drain_s = self._mean_s * max(self._admitted, 1) / self.in_flight
+        drain_s = self.mean_s * max(self._admitted, 1) / self.in_flight
         ms = int(drain_s * 1e3 * self._rng.uniform(0.5, 1.5))
         return min(max(ms, _RETRY_AFTER_MS[0]), _RETRY_AFTER_MS[1])
 
     @contextlib.contextmanager
     def admit(self, method: str, context):
-        """Run the block when a turn is free; raise Overloaded at once when no place is left."""
+        """Run the block when a turn is free; raise Overloaded at once when no place is left, or when
+        the call's turn would come too late for its deadline."""
         with self._lock:
-            if self._admitted >= self.capacity:
-                raise Overloaded(method, self.capacity, self.retry_after_ms())
+            why = self._refusal(context.time_remaining())
+            if why is not None:
+                raise Overloaded(method, why, self.retry_after_ms())
             self._admitted += 1
         try:
             self._wait_for_turn(method, context)
@@ -104,7 +127,7 @@ class Admission:
         """A running call ended after `seconds`."""
         with self._lock:
             self._running -= 1
-            self._mean_s += 0.2 * (seconds - self._mean_s)  # a running mean that follows the load
+            self.mean_s += 0.2 * (seconds - self.mean_s)  # a running mean that follows the load
 
 
 class AdmissionInterceptor(grpc.ServerInterceptor):

@@ -109,22 +109,32 @@ def _assert_cheap_calls_answer(client: SessionClient, address: str, session_id: 
     assert health.status == health_pb2.HealthCheckResponse.SERVING
 
 
+def _first_call_held(client: SessionClient, pool, held: HeldSearch) -> tuple[str, concurrent.futures.Future]:
+    """(a new session, its SubmitSketch held inside Search)."""
+    session_id = client.create().session_id
+    first = pool.submit(client.stub.SubmitSketch, _sketch_request(session_id), metadata=AUTH, timeout=WAIT_S)
+    assert held.entered.acquire(timeout=WAIT_S)
+    return session_id, first
+
+
+def _assert_refused_with_advice(refused, *fragments: str) -> None:
+    assert_status(refused, grpc.StatusCode.RESOURCE_EXHAUSTED, "busy", "retry in", *fragments)
+    advice = dict(refused.value.trailing_metadata())
+    assert int(advice[RETRY_AFTER_MS]) > 0 and advice[RETRY_PUSHBACK_MS] == advice[RETRY_AFTER_MS]
+
+
 def test_a_full_queue_is_refused_at_once_with_retry_advice_and_cheap_calls_still_answer(monkeypatch):
     with (
         held_session(monkeypatch, max_expensive_in_flight=1, max_expensive_queued=0) as (address, held, _),
         SessionClient(address, TOKEN, timeout=WAIT_S) as client,
         concurrent.futures.ThreadPoolExecutor(1) as pool,
     ):
-        session_id = client.create().session_id
-        first = pool.submit(client.stub.SubmitSketch, _sketch_request(session_id), metadata=AUTH, timeout=WAIT_S)
-        assert held.entered.acquire(timeout=WAIT_S)
+        session_id, first = _first_call_held(client, pool, held)
 
         with no_retry_stub(address) as stub, pytest.raises(grpc.RpcError) as refused:
             stub.SubmitSketch(_sketch_request(session_id), metadata=AUTH, timeout=WAIT_S)
         assert not first.done()  # refused while the first call was still held: at once, not at a deadline
-        assert_status(refused, grpc.StatusCode.RESOURCE_EXHAUSTED, "busy", "retry in")
-        advice = dict(refused.value.trailing_metadata())
-        assert int(advice[RETRY_AFTER_MS]) > 0 and advice[RETRY_PUSHBACK_MS] == advice[RETRY_AFTER_MS]
+        _assert_refused_with_advice(refused)
 
         _assert_cheap_calls_answer(client, address, session_id)
         assert not first.done()
@@ -166,9 +176,7 @@ def test_a_refused_call_is_retried_after_the_advised_wait(monkeypatch):
         SessionClient(address, TOKEN, timeout=WAIT_S) as client,
         concurrent.futures.ThreadPoolExecutor(1) as pool,
     ):
-        session_id = client.create().session_id
-        first = pool.submit(client.stub.SubmitSketch, _sketch_request(session_id), metadata=AUTH, timeout=WAIT_S)
-        assert held.entered.acquire(timeout=WAIT_S)
+        session_id, first = _first_call_held(client, pool, held)
         refusals = []
 
         def advise_and_release():  # the first refusal frees the place; the retry comes 2 s later
@@ -185,6 +193,54 @@ def test_a_refused_call_is_retried_after_the_advised_wait(monkeypatch):
         )
         assert refusals and first.result(timeout=WAIT_S).iteration == 0
         assert second.iteration == 1
+
+
+def test_a_call_whose_turn_would_come_past_its_deadline_is_refused_at_once(monkeypatch):
+    with (
+        held_session(monkeypatch, max_expensive_in_flight=1, max_expensive_queued=4) as (address, held, admitted),
+        SessionClient(address, TOKEN, timeout=WAIT_S) as client,
+        concurrent.futures.ThreadPoolExecutor(2) as pool,
+    ):
+        session_id, first = _first_call_held(client, pool, held)
+        admitted.mean_s = 20.0  # as measured when calls take 20 s: the next one would wait 20 s and run 20 s
+
+        with no_retry_stub(address) as stub, pytest.raises(grpc.RpcError) as refused:
+            stub.SubmitSketch(_sketch_request(session_id), metadata=AUTH, timeout=30)
+        assert not first.done() and admitted.admitted == 1  # refused at once, never queued
+        _assert_refused_with_advice(refused, "past the call's deadline")
+
+        # A deadline that leaves time for the wait and the run: the call queues for its turn.
+        second = pool.submit(client.stub.SubmitSketch, _sketch_request(session_id), metadata=AUTH, timeout=WAIT_S)
+        _wait_until(lambda: admitted.admitted == 2)
+        _assert_cheap_calls_answer(client, address, session_id)
+        held.release.set()
+        assert sorted(c.result(timeout=WAIT_S).iteration for c in (first, second)) == [0, 1]
+
+
+def test_a_call_that_would_start_at_once_runs_whatever_its_deadline():
+    """Only a wait behind other calls refuses: a short deadline on an idle server still gets its turn."""
+    gate = admission.Admission(in_flight=1, queued=2)
+    gate.mean_s = 100.0
+    with gate.admit("X", _Remaining(1.0)):
+        assert gate.running == 1
+        with pytest.raises(admission.Overloaded, match="past the call's deadline"):
+            with gate.admit("X", _Remaining(150.0)):  # would wait 100 s and run 100 s
+                pass
+        assert gate.admitted == 1
+    assert gate.admitted == 0
+
+
+class _Remaining:
+    """A server call's context with `seconds` left before its deadline."""
+
+    def __init__(self, seconds: float):
+        self.seconds = seconds
+
+    def time_remaining(self) -> float:
+        return self.seconds
+
+    def is_active(self) -> bool:
+        return True
 
 
 def test_admission_bounds_are_validated():
