@@ -12,6 +12,12 @@ Iterations are real: Open3D's legacy RegistrationResult has no iteration count, 
 calls registration_icp one iteration at a time and applies ICPConvergenceCriteria's test
 itself (Open3D's own rule: absolute change of fitness and of inlier RMSE both below the
 thresholds), which gives exactly the iterates of a single multi-iteration call.
+
+The model side is built once per model (IcpTarget: Open3D cloud, normals, KD-tree; kept in an LRU
+keyed by the samples' contents): registration_icp would build a KD-tree of the target at every
+call, and search each iterate twice. Here each iteration searches once (scipy's cKDTree, the
+nearest model point within the distance, as Open3D's hybrid search) and lets Open3D's
+TransformationEstimation fit the step, which gives the iterates registration_icp gives.
 """
 
 from __future__ import annotations
@@ -20,29 +26,60 @@ from typing import NamedTuple
 
 import numpy as np
 import open3d as o3d
+from scipy.spatial import cKDTree
 
 from services.core.limits import MIN_CLOUD_POINTS
+from services.core.lru import Lru, digest
 
 from .aligner import Aligner, AlignParams, AlignResult
 from .estimation import Estimation
 from .sampling import choose_control_points
-
-reg = o3d.pipelines.registration
 
 DEFAULT_STAGES = (4.0, 2.0, 1.0)  # correspondence distance multipliers, coarse to fine
 _ROTATION_TOL = 1e-5
 # The scale change a scaled fit may make (cloud -> model). The model and the cloud are both normalised to
 # their unit bounding sphere, so a partial scan of the right model differs by some 10-30%.
 SCALE_RANGE = (2 / 3, 1.5)
+TARGETS_KEPT = 32  # models whose ICP target stays built (10,000 samples: about 1 MB each)
+
+
+class Match(NamedTuple):
+    """The control points' correspondences at a transform: Open3D's RegistrationResult's measures."""
+
+    correspondences: np.ndarray  # (K, 2): control point index, model point index
+    fitness: float  # K / control points
+    inlier_rmse: float  # over the K matched
 
 
 class StageFit(NamedTuple):
-    """Where ICP stands after a stage (or all of them): the cloud -> model transform, Open3D's
-    RegistrationResult for it, and the iterations spent."""
+    """Where ICP stands after a stage (or all of them): the cloud -> model transform, the Match
+    there, and the iterations spent."""
 
     transform: np.ndarray
-    result: object
+    result: Match
     iterations: int
+
+
+class IcpTarget:
+    """A model's dense side: its Open3D cloud (with normals where the estimation needs them) and a
+    KD-tree of its points, built once and searched by every iterate."""
+
+    def __init__(self, model: np.ndarray, normals: np.ndarray | None):
+        self.cloud = _cloud(model)
+        if normals is not None:
+            self.cloud.normals = o3d.utility.Vector3dVector(np.ascontiguousarray(normals, dtype=np.float64))
+        self.tree = cKDTree(model)
+
+    def match(self, source: np.ndarray, transform: np.ndarray, dist: float, scale: float = 1.0) -> Match:
+        """Each source point moved by transform, paired with its nearest model point within dist;
+        distances (and rmse) multiplied by scale."""
+        moved = source @ transform[:3, :3].T + transform[:3, 3]
+        d, j = self.tree.query(moved, distance_upper_bound=dist, workers=1)
+        inlier = np.flatnonzero(np.isfinite(d))
+        if not len(inlier):
+            return Match(np.empty((0, 2), np.int32), 0.0, 0.0)
+        rmse = float(np.sqrt(np.mean(np.square(d[inlier])))) * scale
+        return Match(np.column_stack([inlier, j[inlier]]).astype(np.int32), len(inlier) / len(source), rmse)
 
 
 class Open3dIcp(Aligner):
@@ -60,6 +97,7 @@ class Open3dIcp(Aligner):
         self.stages = tuple(float(s) for s in stages)
         self.normal_neighbours = int(normal_neighbours)
         self.validate()
+        self._targets: Lru[IcpTarget] = Lru(TARGETS_KEPT)
 
     def validate(self) -> None:
         s = self.stages
@@ -77,13 +115,14 @@ class Open3dIcp(Aligner):
         model = _points("model_points", model_points, allow_normals=True)
         cloud = _points("cloud_points", cloud_points)
         init = _check_pose(init_pose, scaled)
-        source = _cloud(choose_control_points(cloud, params.control_points, params.seed))
+        source = choose_control_points(cloud, params.control_points, params.seed)
         target = self._target(model, params.estimation)
         fit = self._run_stages(source, target, np.linalg.inv(init), params)
         pose = np.linalg.inv(fit.transform)
         result = fit.result
-        if scaled:  # report in cloud units, against the scaled model
-            result = _evaluate_in_cloud(source, model[:, :3], pose, params.max_correspondence_distance)
+        if scaled:  # report in cloud units, against the scaled model: the distances grow by its scale
+            s = _scale_of(pose)
+            result = target.match(source, fit.transform, params.max_correspondence_distance / s, scale=s)
         return AlignResult(
             pose=pose, fitness=float(result.fitness), inlier_rmse=float(result.inlier_rmse), iterations=fit.iterations
         )
@@ -114,29 +153,38 @@ class Open3dIcp(Aligner):
             cloud_to_model, result = stage.transform, stage.result
         return StageFit(cloud_to_model, result, iterations)
 
-    def _target(self, model: np.ndarray, estimation: Estimation) -> o3d.geometry.PointCloud:
-        target = _cloud(model[:, :3])
-        if not estimation.needs_target_normals:
-            return target
+    def _target(self, model: np.ndarray, estimation: Estimation) -> IcpTarget:
+        """The model's IcpTarget, built on its first use."""
+        needs_normals = estimation.needs_target_normals
+        return self._targets.get((digest(model), needs_normals), lambda: self._build_target(model, needs_normals))
+
+    def _build_target(self, model: np.ndarray, needs_normals: bool) -> IcpTarget:
+        xyz = model[:, :3]
+        if not needs_normals:
+            return IcpTarget(xyz, None)
         if model.shape[1] == 6:
-            target.normals = o3d.utility.Vector3dVector(model[:, 3:])
-        else:  # orientation does not matter to a point-to-plane fit, so no orientation pass
-            target.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=self.normal_neighbours))
-        return target
+            return IcpTarget(xyz, model[:, 3:])
+        # Orientation does not matter to a point-to-plane fit, so no orientation pass.
+        estimated = _cloud(xyz)
+        estimated.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=self.normal_neighbours))
+        return IcpTarget(xyz, np.asarray(estimated.normals))
 
 
-def _icp_stage(source, target, dist: float, init: np.ndarray, estimation, params: AlignParams, budget: int) -> StageFit:
-    """Iterate one-step registration_icp until Open3D's convergence rule holds or budget runs out."""
-    step = reg.ICPConvergenceCriteria(
-        relative_fitness=params.relative_fitness, relative_rmse=params.relative_rmse, max_iteration=1
-    )
+def _icp_stage(
+    source: np.ndarray, target: IcpTarget, dist: float, init: np.ndarray, estimation, params: AlignParams, budget: int
+) -> StageFit:
+    """ICP steps until Open3D's convergence rule holds or budget runs out: each step fits the
+    transform to the current correspondences (Open3D's estimation) and matches again there."""
     transform = init
-    prev = reg.evaluate_registration(source, target, dist, transform)
+    source_cloud = _cloud(source)
+    prev = target.match(source, transform, dist)
     for n in range(1, budget + 1):
         if params.checkpoint is not None:
             params.checkpoint()
-        result = reg.registration_icp(source, target, dist, transform, estimation, step)
-        transform = np.asarray(result.transformation)
+        moved = o3d.geometry.PointCloud(source_cloud).transform(transform)
+        pairs = o3d.utility.Vector2iVector(prev.correspondences)
+        transform = np.asarray(estimation.compute_transformation(moved, target.cloud, pairs)) @ transform
+        result = target.match(source, transform, dist)
         if (
             abs(result.fitness - prev.fitness) < params.relative_fitness
             and abs(result.inlier_rmse - prev.inlier_rmse) < params.relative_rmse
@@ -144,12 +192,6 @@ def _icp_stage(source, target, dist: float, init: np.ndarray, estimation, params
             return StageFit(transform, result, n)
         prev = result
     return StageFit(transform, prev, budget)
-
-
-def _evaluate_in_cloud(source, model_xyz: np.ndarray, pose: np.ndarray, dist: float):
-    """Fitness and RMSE with the model moved onto the cloud, so distances are in cloud units."""
-    moved = model_xyz @ pose[:3, :3].T + pose[:3, 3]
-    return reg.evaluate_registration(source, _cloud(moved), dist, np.eye(4))
 
 
 def _scale_of(transform: np.ndarray) -> float:

@@ -303,3 +303,17 @@ def test_found_through_its_entry_point():
     except PluginError as exc:  # the project is not pip-installed in this environment
         pytest.skip(str(exc))
     assert isinstance(aligner, Open3dIcp) and aligner.name == "open3d-icp"
+
+
+def test_a_models_target_is_built_once_and_gives_the_same_fit_again(models):
+    mesh, samples = models["Chair/101.off"]
+    truth = random_pose(np.random.default_rng(9))
+    icp, params = Open3dIcp(), AlignParams(seed=9, estimation=SCALED)
+    first = icp.align(samples, make_cloud(mesh, truth, 9), np.eye(4), params)
+    again = icp.align(samples.copy(), make_cloud(mesh, truth, 9), np.eye(4), params)  # equal contents, new array
+    assert (icp._targets.misses, icp._targets.hits) == (1, 1)
+    assert np.array_equal(first.pose, again.pose) and first.inlier_rmse == again.inlier_rmse
+    other = samples.copy()
+    other[0, 0] += 1e-3
+    icp.align(other, make_cloud(mesh, truth, 9), np.eye(4), params)
+    assert icp._targets.misses == 2  # other contents, another target

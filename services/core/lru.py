@@ -1,0 +1,62 @@
+"""A small thread-safe least-recently-used cache, and content keys for arrays.
+
+Services keep here what every call would otherwise compute again from the same input: a model's
+ICP target and KD-tree (services.align), a database view's thumbnail (services.session), the
+descriptors of a refinement ring (services.retrieval). A value is made outside the lock, so one
+slow make does not hold up the others; two threads missing the same key at once both make it and
+the second's value is kept (values are pure functions of their keys).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import threading
+from collections import OrderedDict
+from collections.abc import Callable, Hashable
+from typing import Generic, TypeVar
+
+import numpy as np
+
+V = TypeVar("V")
+
+
+class Lru(Generic[V]):
+    """At most `size` values; the least recently used goes first. size 0 keeps nothing."""
+
+    def __init__(self, size: int):
+        if size < 0:
+            raise ValueError(f"cache size must be >= 0, got {size}")
+        self.size = size
+        self._items: OrderedDict[Hashable, V] = OrderedDict()
+        self._lock = threading.Lock()
+        self.hits = self.misses = 0
+
+    def get(self, key: Hashable, make: Callable[[], V]) -> V:
+        """The value kept for key, or make()'s, kept."""
+        with self._lock:
+            if key in self._items:
+                self.hits += 1
+                self._items.move_to_end(key)
+                return self._items[key]
+            self.misses += 1
+        value = make()
+        with self._lock:
+            if self.size:
+                self._items[key] = value
+                self._items.move_to_end(key)
+                while len(self._items) > self.size:
+                    self._items.popitem(last=False)
+        return value
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
+def digest(*arrays: np.ndarray) -> bytes:
+    """A key for the arrays' contents (shape, dtype and bytes): equal arrays, equal keys."""
+    h = hashlib.blake2b(digest_size=16)
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(memoryview(a).cast("B"))
+    return h.digest()
