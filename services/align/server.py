@@ -12,6 +12,7 @@ from services.core import convert, plugins
 from services.core.cancellation import checker, checkpoint
 from services.core.config import load
 from services.core.errors import InvalidArgument
+from services.core.lru import Lru, digest
 from services.core.metrics import ServiceMetrics
 from services.core.model_ref import cloud_from_proto, resolve_model
 from services.core.model_store import ModelStore
@@ -26,6 +27,7 @@ from .sampling import sample_surface
 
 # The calls services.core.admission bounds; the others are cheap and never wait behind them.
 EXPENSIVE = frozenset({"Align"})
+SAMPLED_KEPT = 32  # models whose surface samples stay drawn
 
 
 def params_from_proto(msg: align_pb2.AlignParameters) -> AlignParams:
@@ -54,7 +56,13 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
     ):
         self.config, self.aligner, self.store = config, aligner, store
         metrics = metrics or ServiceMetrics()
+        self._sampled: Lru[tuple[np.ndarray, np.ndarray]] = Lru(SAMPLED_KEPT)
         self.icp_seconds = metrics.histogram("cloudsketch_icp_seconds", "Time of ICP in an Align call (every start)")
+
+    def _samples(self, mesh, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        """The model's ICP samples and normals, drawn once per mesh and seed (the same ones each time)."""
+        key = (digest(mesh.vertices, mesh.faces), self.config.model_samples, seed)
+        return self._sampled.get(key, lambda: sample_surface(mesh, self.config.model_samples, seed=seed))
 
     def _initial_poses(self, request) -> list[np.ndarray]:
         """ICP's starts: the pose given, or the candidates a retrieval hit's view implies."""
@@ -86,7 +94,7 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
         mesh, _, _ = resolve_model(request.model, self.store, self.config.limits)
         starts = self._initial_poses(request)
         params.checkpoint()
-        points, normals = sample_surface(mesh, self.config.model_samples, seed=params.seed)
+        points, normals = self._samples(mesh, params.seed)
         # Normals ride along so an estimation that needs them need not estimate them.
         with self.icp_seconds.time():
             result, best = align_best_of(self.aligner, np.hstack([points, normals]), cloud, starts, params)
