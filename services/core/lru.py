@@ -31,6 +31,15 @@ class Lru(Generic[V]):
         self._lock = threading.Lock()
         self.hits = self.misses = 0
 
+    def peek(self, key: Hashable) -> V | None:
+        """The value kept for key (now the most recently used), or None."""
+        with self._lock:
+            if key not in self._items:
+                return None
+            self.hits += 1
+            self._items.move_to_end(key)
+            return self._items[key]
+
     def get(self, key: Hashable, make: Callable[[], V]) -> V:
         """The value kept for key, or make()'s, kept."""
         with self._lock:

@@ -19,3 +19,11 @@ class RenderConfig(ServiceConfig):
     # first renders; the others wait their turn (RenderViews of view refinement come in bursts).
     max_expensive_in_flight: int = 2
     max_expensive_queued: int = 32
+    # Rendered views kept (encoded, by mesh, camera, pose and mode): thumbnails and refinement
+    # rings of the same database views are drawn once. About 20 KB each with the shaded image.
+    view_cache_size: int = 4096
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.view_cache_size < 0:
+            raise ValueError(f"render.view_cache_size must be >= 0, got {self.view_cache_size}")

@@ -13,6 +13,7 @@ from services.core.client import downstream_timeout
 from services.core.config import load
 from services.core.errors import InvalidArgument
 from services.core.limits import Limits, check
+from services.core.lru import Lru, digest
 from services.core.metrics import ServiceMetrics
 from services.core.model_ref import cloud_from_proto, resolve_model
 from services.core.model_store import ModelStore
@@ -67,6 +68,7 @@ class RenderServicer(render_pb2_grpc.RenderServicer):
         metrics: ServiceMetrics | None = None,
     ):
         self.config, self.worker, self.store = config, worker, store
+        self.views: Lru[render_pb2.RenderedView] = Lru(config.view_cache_size)
         self.limits = renderer_limits(config.limits, worker)
         metrics = metrics or ServiceMetrics()
         self.render_seconds = metrics.histogram(
@@ -96,26 +98,32 @@ class RenderServicer(render_pb2_grpc.RenderServicer):
         return cameras_for(dirs, **size)
 
     def RenderViews(self, request, context):
+        """Views drawn before (the same mesh, camera, pose and mode: thumbnails of database views,
+        view refinement's rings) come from the view cache; only the others are rendered."""
         mesh, _, _ = resolve_model(request.model, self.store, self.limits)
         cameras = self._cameras(request)
         pose = convert.matrix_from_proto(request.pose if request.HasField("pose") else None)
         if request.line_mode not in (render_pb2.LINE_MODE_UNSPECIFIED, *convert.LINE_MODE_NAMES):
             raise InvalidArgument(f"line_mode {request.line_mode} is not a LineMode")
         mode = convert.LINE_MODE_NAMES.get(request.line_mode, self.config.line_mode)
+        scene = (digest(mesh.vertices, mesh.faces, pose), mode, request.skip_shaded)
+        keys = [(*scene, convert.camera_to_proto(cam).SerializeToString(deterministic=True)) for cam in cameras]
+        views = {k: v for k in keys if (v := self.views.peek(k)) is not None}
+        missing = [(k, cam) for k, cam in zip(keys, cameras, strict=True) if k not in views]
 
         def work(renderer):
-            return [(cam, renderer.render(mesh, cam, pose)) for cam in cameras]
+            return [(k, cam, renderer.render(mesh, cam, pose)) for k, cam in missing]
 
-        out = render_pb2.RenderViewsResponse()
-        for cam, result in self._on_gl("RenderViews", work, context):
-            view = out.views.add(
+        for key, cam, result in self._on_gl("RenderViews", work, context) if missing else ():
+            view = render_pb2.RenderedView(
                 camera=convert.camera_to_proto(cam),
                 line_drawing=_image(line_drawing(result, mode)),
                 direction=convert.vec3_to_proto(cam.direction),
             )
             if not request.skip_shaded:
                 view.shaded.CopyFrom(_image(result.color))
-        return out
+            views[key] = self.views.get(key, lambda v=view: v)
+        return render_pb2.RenderViewsResponse(views=[views[k] for k in keys])
 
     def ExtractContours(self, request, context):
         check_contour_params(request, self.limits)

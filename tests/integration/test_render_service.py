@@ -116,3 +116,32 @@ def test_status_codes(stub):
     with pytest.raises(grpc.RpcError) as e:
         stub.GetViewSet(render_pb2.GetViewSetRequest(name="dodecahedron"), timeout=10)
     assert_status(e, grpc.StatusCode.INVALID_ARGUMENT, "unknown view set")
+
+
+def test_views_drawn_before_come_from_the_view_cache(psb_dir, channel_to):
+    service = RenderService(load_config(port=0, model_dir=psb_dir, view_cache_size=8))
+    servicer = service.bindings[0].servicer
+    cams = [convert.camera_to_proto(Camera.from_direction(d).with_size(96, 96)) for d in ([0, 0, 1.0], [1.0, 0, 0])]
+    chair = common_pb2.ModelRef(model_id="Chair/101")
+
+    with running(service) as address:
+        stub = render_pb2_grpc.RenderStub(channel_to(address))
+        first = stub.RenderViews(render_pb2.RenderViewsRequest(model=chair, cameras=cams), timeout=120)
+        assert len(servicer.views) == 2 and servicer.views.hits == 0
+        again = stub.RenderViews(render_pb2.RenderViewsRequest(model=chair, cameras=cams[::-1]), timeout=120)
+        assert servicer.views.hits == 2 and len(servicer.views) == 2  # both from the cache, none rendered
+        assert [v.SerializeToString() for v in again.views] == [v.SerializeToString() for v in first.views[::-1]]
+
+        turned = convert.matrix_to_proto(np.diag([-1.0, 1.0, -1.0, 1.0]))  # another pose: other views
+        stub.RenderViews(render_pb2.RenderViewsRequest(model=chair, cameras=cams, pose=turned), timeout=120)
+        lines = stub.RenderViews(
+            render_pb2.RenderViewsRequest(model=chair, cameras=cams, skip_shaded=True), timeout=120
+        )
+        assert len(servicer.views) == 6 and servicer.views.hits == 2
+        assert not lines.views[0].HasField("shaded") and first.views[0].HasField("shaded")
+        assert lines.views[0].line_drawing == first.views[0].line_drawing
+
+
+def test_the_view_cache_size_is_validated():
+    with pytest.raises(ValueError, match="view_cache_size"):
+        load_config(port=0, view_cache_size=-1)
