@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from services.core.camera import DEFAULT_DISTANCE, Camera
+from services.core.lru import Lru
 
 from . import persistence, ranking, view_refinement
 from .backend import IndexBackend
@@ -25,6 +26,8 @@ from .descriptor import Descriptor
 from .query_turns import QueryTurns
 from .records import VIEW_DTYPE, CatalogEntry, Hit
 from .view_refinement import ViewDrawer, ViewRefinement
+
+REFINED_RINGS_KEPT = 4096  # described rings of view refinement (6 views of a 256-float descriptor: 6 KB)
 
 
 @dataclass(frozen=True)
@@ -102,6 +105,9 @@ class SketchIndex:
         self._views = np.zeros(0, dtype=VIEW_DTYPE)
         self._category_turns: dict[str, tuple[int, ...]] = {}
         self._category_offsets: dict[str, float] = {}
+        # View refinement's rings, described (services.retrieval.view_refinement): a model's ring
+        # around a database view is the same at every search that draws it.
+        self.refined_views: Lru[np.ndarray] = Lru(REFINED_RINGS_KEPT)
 
     @classmethod
     def create(

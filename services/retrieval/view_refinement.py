@@ -122,13 +122,11 @@ def _refined(
     chosen = [i for i, h in enumerate(hits) if h.category == hits[0].category][: refinement.top]
     top = [hits[i] for i in chosen]
     plans = [refinement.directions_around(h.direction) for h in top]
-    drawings = drawer(
-        [(h.model_id, [index.view_camera(d, h.roll_deg) for d in dirs]) for h, dirs in zip(top, plans, strict=True)]
-    )
+    rings = _ring_vectors(index, top, plans, drawer)
     refined = []
-    for hit, dirs, images in zip(top, plans, drawings, strict=True):
+    for hit, dirs, vectors in zip(top, plans, rings, strict=True):
         penalty = turns.penalty_for_roll(hit.category, hit.roll_deg) if turns is not None else 0.0
-        cosines = _cosines(index.descriptor, images, query) - penalty
+        cosines = np.nan_to_num(vectors.astype(np.float64) @ query, nan=-np.inf) - penalty
         i = int(np.argmax(cosines))
         own = hit.score if hit.view_score is None else hit.view_score
         if cosines[i] > own:
@@ -146,15 +144,28 @@ def _refined(
     return out
 
 
-def _cosines(descriptor, images: Sequence[np.ndarray], query: np.ndarray) -> np.ndarray:
-    """Each drawing's cosine with the query, in one batch; an empty drawing (no strokes) gets -inf."""
+def _ring_vectors(index: SketchIndex, top: Sequence[Hit], plans: Sequence[np.ndarray], drawer: ViewDrawer) -> list:
+    """Each hit's ring of views described, (ring, dim): drawn and described once per model,
+    directions and roll (index.refined_views), as the same ring always gives the same vectors."""
+    keys = [(h.model_id, dirs.tobytes(), h.roll_deg) for h, dirs in zip(top, plans, strict=True)]
+    rings = {i: v for i, key in enumerate(keys) if (v := index.refined_views.peek(key)) is not None}
+    todo = [i for i in range(len(top)) if i not in rings]
+    if todo:
+        drawings = drawer([(top[i].model_id, [index.view_camera(d, top[i].roll_deg) for d in plans[i]]) for i in todo])
+        for i, images in zip(todo, drawings, strict=True):
+            rings[i] = index.refined_views.get(keys[i], lambda images=images: _described(index.descriptor, images))
+    return [rings[i] for i in range(len(top))]
+
+
+def _described(descriptor, images: Sequence[np.ndarray]) -> np.ndarray:
+    """(n, dim): the drawings' vectors, in one batch; an empty drawing (no strokes) gets a row of NaN."""
     try:
-        return descriptor.compute_many(images).astype(np.float64) @ query
+        return descriptor.compute_many(images)
     except ValueError:
-        out = np.full(len(images), -np.inf)
+        out = np.full((len(images), descriptor.dim), np.nan, dtype=np.float32)
         for i, img in enumerate(images):
             try:
-                out[i] = float(np.dot(descriptor.compute(img), query))
+                out[i] = descriptor.compute(img)
             except ValueError:
                 pass
         return out

@@ -11,6 +11,7 @@ import pytest
 from services.core.camera import Camera
 from services.core.formats import load_mesh
 from services.core.geometry import normalize_mesh
+from services.core.lru import Lru
 from services.core.views import view_set
 from services.render.line_drawing import draw
 from services.retrieval.class_pooling import ClassPooling
@@ -112,6 +113,25 @@ def test_refinement_finds_the_sketchs_view_of_the_right_model(small_index, drawe
     assert [h.score for h in refined] == sorted((h.score for h in refined), reverse=True)
 
 
+def test_a_ring_drawn_once_is_not_drawn_again(small_index, drawer):
+    drawn = []
+
+    def counting(requests):
+        drawn.extend(model_id for model_id, _ in requests)
+        return drawer(requests)
+
+    sketch = _sketch(small_index, small_index.models[3].model_id, OFF_VIEW)
+    small_index.refined_views = Lru(64)  # a fresh cache: other tests' rings are not this one's
+    first = small_index.search(sketch, SearchOptions(k=4, refinement=RING, drawer=counting))
+    rings = len(drawn)
+    assert rings and len(small_index.refined_views) == rings
+    again = small_index.search(sketch, SearchOptions(k=4, refinement=RING, drawer=counting))
+    assert again == first and len(drawn) == rings  # nothing drawn the second time
+    wider = ViewRefinement(RING.top, RING.ring, RING.ring_deg + 3)  # other directions: drawn anew
+    small_index.search(sketch, SearchOptions(k=4, refinement=wider, drawer=counting))
+    assert len(drawn) == 2 * rings == len(small_index.refined_views)
+
+
 def test_pooled_scores_move_by_the_models_share(small_index, drawer):
     sketch = _sketch(small_index, small_index.models[1].model_id, OFF_VIEW)
     pooling = ClassPooling(0.5, 1)
@@ -173,14 +193,13 @@ def test_the_drawn_sketch_is_a_real_line_drawing(small_index, renderer):
 
 
 def test_an_empty_drawn_view_scores_nothing(small_index):
-    """A drawn view with no strokes (the model out of frame) gets -inf; the others keep their cosines."""
-    from services.retrieval.view_refinement import _cosines
+    """A drawn view with no strokes (the model out of frame) gets NaN (so no cosine); the others their vectors."""
+    from services.retrieval.view_refinement import _described
 
     image = _sketch(small_index, small_index.models[0].model_id, OFF_VIEW)
     q = small_index.descriptor.compute(image)
-    views = [image, np.full_like(image, 255)]
-    out = _cosines(small_index.descriptor, views, q)
-    assert out[0] == pytest.approx(1.0, abs=1e-5) and out[1] == -np.inf
+    out = _described(small_index.descriptor, [image, np.full_like(image, 255)])
+    assert float(out[0] @ q) == pytest.approx(1.0, abs=1e-5) and np.isnan(out[1]).all()
 
 
 def test_calibration_sheet_draws_doodles_and_their_matched_views(small_index, tmp_path):
