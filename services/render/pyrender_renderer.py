@@ -32,6 +32,7 @@ import trimesh
 from services.core.camera import ORTHOGRAPHIC, Camera
 from services.core.limits import check
 
+from .egl_device import choose_egl_device
 from .renderer import Renderer, RenderFailed, RenderResult
 
 log = logging.getLogger(__name__)
@@ -229,6 +230,7 @@ class PyrenderRenderer(Renderer):
         self._offscreen = None
         self._open()
         self.max_image_side = _driver_max_side(self._offscreen)
+        self.gl_renderer = _driver_name(self._offscreen)
 
     def _open(self) -> None:
         """A new GL context with an empty scene: uploaded meshes belong to the context that made them."""
@@ -239,6 +241,8 @@ class PyrenderRenderer(Renderer):
         self._cam_node = None
         self._cam_key = None
         self._view_vec = None
+        if self.platform == "egl":
+            choose_egl_device()
         try:
             self._offscreen = pr.OffscreenRenderer(256, 256)
         except Exception as exc:
@@ -429,6 +433,14 @@ def _delete_offscreen(offscreen) -> None:
     eglDestroyContext(platform._egl_display, platform._egl_context)
     platform._egl_context = platform._egl_display = None
     offscreen._renderer = offscreen._platform = None  # its __del__ then finds nothing to free
+
+
+def _driver_name(offscreen) -> str:
+    """GL_RENDERER: the GPU, or Mesa's software rasteriser ("llvmpipe ..."), that draws."""
+    from OpenGL import GL
+
+    offscreen._platform.make_current()
+    return GL.glGetString(GL.GL_RENDERER).decode("ascii", "replace")
 
 
 def _driver_max_side(offscreen) -> int:

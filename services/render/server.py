@@ -164,6 +164,7 @@ class RenderService:
         self.config = config
         self.metrics = ServiceMetrics()
         self.worker = RenderWorker(make_renderer_factory(config))
+        log.info("rendering with %s", self.worker.call(lambda r: getattr(r, "gl_renderer", type(r).__name__)))
         store = ModelStore(config.model_dir, limits=config.limits) if config.model_dir else None
         self.bindings = [
             ServiceBinding(
