@@ -43,6 +43,7 @@ STEPS = ("CreateSession", "SubmitSketch", "ChooseModel", "ListIterations", "GetS
 EXPENSIVE = frozenset({"SubmitSketch", "ChooseModel"})
 DEADLINE_S = {"expensive": 30.0, "cheap": 5.0}
 SERVICES = ("render", "retrieval", "align", "session")
+REPLICATED = ("render", "align")  # --replicas N starts N of each
 CASES = 8
 SHIFT_PX = 3
 
@@ -83,38 +84,47 @@ def up_stack(models: Path, index: Path):
 
 
 @contextlib.contextmanager
-def separate_stack(models: Path, index: Path):
-    """One `cloudsketch serve` per service, wired by environment -> (session address, token, pids)."""
+def separate_stack(models: Path, index: Path, replicas: int = 1):
+    """One `cloudsketch serve` per service (`replicas` each of render and align, which their callers
+    reach by round_robin over a static address list), wired by environment -> (session address,
+    token, pids)."""
     from clients.cli.up import free_port
     from services.core.auth import AuthConfig, TokenAuthority
     from services.core.client import wait_healthy
 
     secret = secrets.token_urlsafe(48)
-    ports = {name: free_port() for name in SERVICES}
-    addr = {name: f"127.0.0.1:{port}" for name, port in ports.items()}
+    counts = {name: replicas if name in REPLICATED else 1 for name in SERVICES}
+    ports = {name: [free_port() for _ in range(counts[name])] for name in SERVICES}
     env = {**_python_env(), "CLOUDSKETCH_AUTH_SECRET": secret}
+    targets = {name: _target(p) for name, p in ports.items()}
     for name in SERVICES:
-        env[f"CLOUDSKETCH_{name.upper()}_PORT"] = str(ports[name])
         env[f"CLOUDSKETCH_{name.upper()}_MODEL_DIR"] = str(models)
     env["CLOUDSKETCH_RETRIEVAL_INDEX_DIR"] = str(index)
-    env["CLOUDSKETCH_RETRIEVAL_RENDER_ADDRESS"] = addr["render"]
+    env["CLOUDSKETCH_RETRIEVAL_RENDER_ADDRESS"] = targets["render"]
     for other in ("render", "retrieval", "align"):
-        env[f"CLOUDSKETCH_SESSION_{other.upper()}_ADDRESS"] = addr[other]
+        env[f"CLOUDSKETCH_SESSION_{other.upper()}_ADDRESS"] = targets[other]
     procs = {}
     try:
         for name in SERVICES:
-            procs[name] = subprocess.Popen(
-                [sys.executable, "-m", "clients.cli.main", "serve", name],
-                env=env,
-                stdout=subprocess.DEVNULL,
-                start_new_session=True,
-            )
-            wait_healthy(addr[name], timeout=120)
+            for i, port in enumerate(ports[name]):
+                label = name if counts[name] == 1 else f"{name} {i + 1}"
+                procs[label] = subprocess.Popen(
+                    [sys.executable, "-m", "clients.cli.main", "serve", name],
+                    env={**env, f"CLOUDSKETCH_{name.upper()}_PORT": str(port)},
+                    stdout=subprocess.DEVNULL,
+                    start_new_session=True,
+                )
+                wait_healthy(f"127.0.0.1:{port}", timeout=120)
         token = TokenAuthority(AuthConfig(mode="jwt", secret=secret)).issue("load-bench", "user")
-        yield addr["session"], token, {name: p.pid for name, p in procs.items()}
+        yield f"127.0.0.1:{ports['session'][0]}", token, {name: p.pid for name, p in procs.items()}
     finally:
         for p in procs.values():
             _stop(p)
+
+
+def _target(ports: list[int]) -> str:
+    """A gRPC target for the loopback ports: one address, or every one of them (round_robin)."""
+    return f"127.0.0.1:{ports[0]}" if len(ports) == 1 else "ipv4:" + ",".join(f"127.0.0.1:{p}" for p in ports)
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -245,7 +255,11 @@ def run(args) -> dict:
     if args.server:
         stack = contextlib.nullcontext((args.server, args.token or os.environ.get("CLOUDSKETCH_TOKEN"), {}))
     else:
-        stack = (separate_stack if args.separate else up_stack)(args.models, args.index)
+        stack = (
+            separate_stack(args.models, args.index, args.replicas)
+            if args.separate
+            else up_stack(args.models, args.index)
+        )
     with stack as (address, token, pids):
         meter = ProcessMeter(pids) if pids else None
         rec = Recorder()
@@ -303,13 +317,16 @@ def report(args, result: dict, host: str) -> str:
     where = (
         f"the server at {args.server}"
         if args.server
-        else "one `cloudsketch serve` process per service"
+        else f"one `cloudsketch serve` process per service ({args.replicas} each of render and align)"
         if args.separate
         else "`cloudsketch up` (one process)"
     )
     command = f"python -m bench.load_bench --users {args.users} --think-s {args.think_s:g} --minutes {args.minutes:g}"
     command += " --separate" if args.separate else ""
-    return f"""### {args.users} users, {args.think_s:g} s think time, {args.minutes:g} min
+    command += f" --replicas {args.replicas}" if args.replicas != 1 else ""
+    title = f"{args.users} users, {args.think_s:g} s think time, {args.minutes:g} min"
+    title += f", {args.replicas} render and {args.replicas} align processes" if args.separate else ""
+    return f"""### {title}
 
 Machine: {host}, {os.getloadavg()[0]:.1f} when it ended.
 Command: `{command}` ({time.strftime("%Y-%m-%d")}); stack: {where}; models {args.models}, index {args.index}.
@@ -336,15 +353,19 @@ def main(argv=None) -> int:
     p.add_argument("--models", type=Path, required=True, help="the model store (the scans are of its models)")
     p.add_argument("--index", type=Path, default=None, help="the index for the stack the bench starts")
     p.add_argument("--separate", action="store_true", help="one process per service instead of `cloudsketch up`")
+    p.add_argument("--replicas", type=int, default=1, help="with --separate: render and align processes each")
     p.add_argument("--seed", type=int, default=100)
     p.add_argument("--out", type=Path, default=ROOT / "BENCHMARKS.md")
     args = p.parse_args(argv)
     if not args.server and args.index is None:
         p.error("--index is needed unless --server is given")
+    if args.replicas < 1 or (args.replicas > 1 and not args.separate):
+        p.error("--replicas must be >= 1, and more than 1 needs --separate")
     host = machine()
     result = run(args)
     print(json.dumps(result), flush=True)
-    write_section(args.out, f"load-bench-{args.users}u-{args.think_s:g}s", report(args, result, host))
+    stack = f"-separate-{args.replicas}" if args.separate else ""
+    write_section(args.out, f"load-bench-{args.users}u-{args.think_s:g}s{stack}", report(args, result, host))
     return 0
 
 
