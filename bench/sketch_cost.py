@@ -7,7 +7,10 @@ around a call is what the call cost all of them (core-seconds; the client's shar
 Each sketch is the simulated user's drawing of a fresh 2,000-point scan of one of the models
 (1% noise, 20% cap cut, random pose), cycling through the store; the first two are warm-up.
 Prints one JSON object: per-stage medians, CPU per sketch, and each sketch's hits and fit
-errors, so two trees can be compared on the same sketches.
+errors, so two trees can be compared on the same sketches. --passes 2 submits the same sketches
+again after the first pass: the second pass shows what the services' caches (rendered views,
+described refinement rings, ICP targets) save when a view comes back, the first what a sketch costs
+when nothing of it was drawn before.
 """
 
 from __future__ import annotations
@@ -54,7 +57,7 @@ def make_cases(store, n: int, seed: int) -> list[dict]:
     return cases
 
 
-def measure(models: Path, index: Path, n: int, seed: int) -> dict:
+def measure(models: Path, index: Path, n: int, seed: int, passes: int = 1) -> dict:
     from clients.cli.up import running_stack
     from clients.session_client import SessionClient
     from cloudsketch.v1 import common_pb2, retrieval_pb2, retrieval_pb2_grpc
@@ -70,7 +73,7 @@ def measure(models: Path, index: Path, n: int, seed: int) -> dict:
             make_channel(stack.addresses["retrieval"], token=token, tls=stack.tls) as channel,
         ):
             retrieval = retrieval_pb2_grpc.RetrievalStub(channel)
-            for i, case in enumerate(cases):
+            for i, case in [(i, c) for _ in range(passes) for i, c in enumerate(cases)]:
                 sid = client.create(case["cloud"], "f32").session_id
                 c0, t0 = cpu_seconds(), time.perf_counter()
                 resp = client.submit_sketch(sid, case["camera"], png=case["png"])
@@ -84,6 +87,7 @@ def measure(models: Path, index: Path, n: int, seed: int) -> dict:
                     continue
                 rows.append(
                     {
+                        "pass": len(rows) // n,
                         "target": case["target"],
                         "submit_s": t1 - t0,
                         "submit_cpu_s": c1 - c0,
@@ -103,12 +107,18 @@ def measure(models: Path, index: Path, n: int, seed: int) -> dict:
         "search_direct_s",
         "search_direct_cpu_s",
     )
+    first = [r for r in rows if r["pass"] == 0]
     return {
-        "sketches": len(rows),
-        "median": {k: round(float(np.median([r[k] for r in rows])), 4) for k in keys},
-        "top1_correct": sum(r["hits"][0] == r["target"] for r in rows),
+        "sketches": len(first),
+        "median": _medians(first, keys),
+        "median_by_pass": [_medians([r for r in rows if r["pass"] == p], keys) for p in range(passes)],
+        "top1_correct": sum(r["hits"][0] == r["target"] for r in first),
         "rows": rows,
     }
+
+
+def _medians(rows: list[dict], keys) -> dict:
+    return {k: round(float(np.median([r.get(k, 0.0) for r in rows])), 4) for k in keys}
 
 
 def main(argv=None) -> int:
@@ -117,13 +127,14 @@ def main(argv=None) -> int:
     p.add_argument("--index", type=Path, required=True)
     p.add_argument("--sketches", type=int, default=12)
     p.add_argument("--seed", type=int, default=100)
+    p.add_argument("--passes", type=int, default=1, help="submit the same sketches this many times")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args(argv)
-    result = measure(args.models, args.index, args.sketches, args.seed)
+    result = measure(args.models, args.index, args.sketches, args.seed, args.passes)
     text = json.dumps(result)
     if args.json:
         args.json.write_text(text)
-    print(json.dumps(result["median"]), result["top1_correct"], flush=True)
+    print(json.dumps(result["median_by_pass"]), result["top1_correct"], flush=True)
     return 0
 
 
