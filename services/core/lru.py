@@ -2,7 +2,8 @@
 
 Services keep here what every call would otherwise compute again from the same input: a model's
 ICP target and KD-tree (services.align), a database view's thumbnail (services.session), the
-descriptors of a refinement ring (services.retrieval). A value is made outside the lock, so one
+descriptors of a refinement ring (services.retrieval). The order and eviction are
+cachetools.LRUCache's; this adds the lock and get-or-make. A value is made outside the lock, so one
 slow make does not hold up the others; two threads missing the same key at once both make it and
 the second's value is kept (values are pure functions of their keys).
 """
@@ -11,10 +12,10 @@ from __future__ import annotations
 
 import hashlib
 import threading
-from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from typing import Generic, TypeVar
 
+import cachetools
 import numpy as np
 
 V = TypeVar("V")
@@ -27,34 +28,29 @@ class Lru(Generic[V]):
         if size < 0:
             raise ValueError(f"cache size must be >= 0, got {size}")
         self.size = size
-        self._items: OrderedDict[Hashable, V] = OrderedDict()
+        self._items: cachetools.LRUCache = cachetools.LRUCache(maxsize=max(size, 1))
         self._lock = threading.Lock()
         self.hits = self.misses = 0
 
     def peek(self, key: Hashable) -> V | None:
         """The value kept for key (now the most recently used), or None."""
         with self._lock:
-            if key not in self._items:
-                return None
-            self.hits += 1
-            self._items.move_to_end(key)
-            return self._items[key]
+            value = self._items.get(key)
+            self.hits += value is not None
+            return value
 
     def get(self, key: Hashable, make: Callable[[], V]) -> V:
         """The value kept for key, or make()'s, kept."""
         with self._lock:
-            if key in self._items:
+            value = self._items.get(key)
+            if value is not None:
                 self.hits += 1
-                self._items.move_to_end(key)
-                return self._items[key]
+                return value
             self.misses += 1
         value = make()
-        with self._lock:
-            if self.size:
+        if self.size:
+            with self._lock:
                 self._items[key] = value
-                self._items.move_to_end(key)
-                while len(self._items) > self.size:
-                    self._items.popitem(last=False)
         return value
 
     def __len__(self) -> int:
