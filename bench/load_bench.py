@@ -68,11 +68,11 @@ def up_stack(models: Path, index: Path):
     try:
         address = token = None
         for line in proc.stdout:
-            name, _, value = line.strip().partition(" ")
-            if name == "session":
-                address = value.strip()
-            elif name == "token:":
-                token = value.strip()
+            words = line.split()  # "session  HOST:PORT", not "session store: ..."
+            if len(words) == 2 and words[0] == "session":
+                address = words[1]
+            elif words[:1] == ["token:"]:
+                token = words[1]
             elif line.startswith("all services healthy"):
                 break
         if address is None or proc.poll() is not None:
@@ -177,6 +177,7 @@ class Recorder:
         self.latency = collections.defaultdict(list)  # step -> seconds of the successful calls
         self.codes = collections.defaultdict(collections.Counter)  # step -> status name -> count
         self.late = collections.Counter()  # step -> DEADLINE_EXCEEDED count
+        self.first_error: dict[str, str] = {}  # status name -> the first one's details (printed at the end)
 
     def call(self, step: str, fn, *args, **kw):
         timeout = DEADLINE_S["expensive" if step in EXPENSIVE else "cheap"]
@@ -188,6 +189,7 @@ class Recorder:
             with self.lock:
                 self.codes[step][code] += 1
                 self.late[step] += code == "DEADLINE_EXCEEDED"
+                self.first_error.setdefault(code, f"{step}: {exc.details()}")
             return None
         with self.lock:
             self.latency[step].append(time.perf_counter() - t)
@@ -295,6 +297,7 @@ def summarize(rec: Recorder, processes: dict, wall: float) -> dict:
     cpu = sum(p["cpu_s"] for p in processes.values())
     return {
         "wall_s": round(wall, 1),
+        "first_errors": rec.first_error,
         "steps": steps,
         "processes": processes,
         "core_s_per_sketch": round(cpu / sketches, 2) if sketches and processes else None,
