@@ -13,7 +13,10 @@ DEADLINE_EXCEEDED without running.
 A call is refused at once, too, when it could only finish past its deadline: when the calls ahead
 of it (measured duration, turns free) would take longer than its deadline leaves for it to wait
 and run. It gets the same RESOURCE_EXHAUSTED and advice, while there is still time to try again or
-elsewhere, instead of waiting in vain. A call that would start at once always runs.
+elsewhere, instead of waiting in vain. A call that would start at once always runs. When the
+advised wait and a run would not fit in the call's deadline either, the refusal tells gRPC not to
+retry (services.core.errors.retry_advice): the client hears RESOURCE_EXHAUSTED and the advice at
+once, rather than DEADLINE_EXCEEDED after a retry that could not have finished.
 """
 
 from __future__ import annotations
@@ -37,8 +40,8 @@ _RETRY_AFTER_MS = (50, 30_000)  # the bounds of the advised wait
 class Overloaded(ResourceExhausted):
     """Every place for an expensive call is taken; retry_after_ms says when one is likely free."""
 
-    def __init__(self, method: str, why: str, retry_after_ms: int):
-        self.retry_after_ms = retry_after_ms
+    def __init__(self, method: str, why: str, retry_after_ms: int, retry_in_time: bool = True):
+        self.retry_after_ms, self.retry_in_time = retry_after_ms, retry_in_time
         super().__init__(f"{method}: the server is busy ({why}); retry in {retry_after_ms} ms")
 
 
@@ -96,9 +99,12 @@ class Admission:
         """Run the block when a turn is free; raise Overloaded at once when no place is left, or when
         the call's turn would come too late for its deadline."""
         with self._lock:
-            why = self._refusal(context.time_remaining())
+            remaining = context.time_remaining()
+            why = self._refusal(remaining)
             if why is not None:
-                raise Overloaded(method, why, self.retry_after_ms())
+                ms = self.retry_after_ms()
+                in_time = remaining is None or ms / 1e3 + self.mean_s < remaining
+                raise Overloaded(method, why, ms, retry_in_time=in_time)
             self._admitted += 1
         try:
             self._wait_for_turn(method, context)

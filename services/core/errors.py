@@ -114,6 +114,8 @@ def retry_advice(exc: BaseException, code: grpc.StatusCode) -> tuple[tuple[str, 
     ms = getattr(exc, "retry_after_ms", None)
     if ms is None:  # a limit, or a downstream refusal that its own caller retried already
         return ((RETRY_PUSHBACK_MS, "-1"),)
+    if not getattr(exc, "retry_in_time", True):  # a retry could not finish before the call's deadline
+        return ((RETRY_AFTER_MS, str(ms)), (RETRY_PUSHBACK_MS, "-1"))
     return ((RETRY_AFTER_MS, str(ms)), (RETRY_PUSHBACK_MS, str(ms)))
 
 

@@ -117,10 +117,11 @@ def _first_call_held(client: SessionClient, pool, held: HeldSearch) -> tuple[str
     return session_id, first
 
 
-def _assert_refused_with_advice(refused, *fragments: str) -> None:
+def _assert_refused_with_advice(refused, *fragments: str, pushback: str | None = None) -> None:
+    """RESOURCE_EXHAUSTED with retry-after-ms, and gRPC's pushback the same (or `pushback`)."""
     assert_status(refused, grpc.StatusCode.RESOURCE_EXHAUSTED, "busy", "retry in", *fragments)
     advice = dict(refused.value.trailing_metadata())
-    assert int(advice[RETRY_AFTER_MS]) > 0 and advice[RETRY_PUSHBACK_MS] == advice[RETRY_AFTER_MS]
+    assert int(advice[RETRY_AFTER_MS]) > 0 and advice[RETRY_PUSHBACK_MS] == (pushback or advice[RETRY_AFTER_MS])
 
 
 def test_a_full_queue_is_refused_at_once_with_retry_advice_and_cheap_calls_still_answer(monkeypatch):
@@ -204,10 +205,12 @@ def test_a_call_whose_turn_would_come_past_its_deadline_is_refused_at_once(monke
         session_id, first = _first_call_held(client, pool, held)
         admitted.mean_s = 20.0  # as measured when calls take 20 s: the next one would wait 20 s and run 20 s
 
-        with no_retry_stub(address) as stub, pytest.raises(grpc.RpcError) as refused:
-            stub.SubmitSketch(_sketch_request(session_id), metadata=AUTH, timeout=30)
+        # The client's own channel (retries on): the advised wait (10-30 s) and a run (20 s) would
+        # not fit in 30 s either, so gRPC is told not to retry and the refusal comes back at once.
+        with pytest.raises(grpc.RpcError) as refused:
+            client.stub.SubmitSketch(_sketch_request(session_id), metadata=AUTH, timeout=30)
         assert not first.done() and admitted.admitted == 1  # refused at once, never queued
-        _assert_refused_with_advice(refused, "past the call's deadline")
+        _assert_refused_with_advice(refused, "past the call's deadline", pushback="-1")
 
         # A deadline that leaves time for the wait and the run: the call queues for its turn.
         second = pool.submit(client.stub.SubmitSketch, _sketch_request(session_id), metadata=AUTH, timeout=WAIT_S)
