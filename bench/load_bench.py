@@ -110,7 +110,11 @@ def separate_stack(models: Path, index: Path, replicas: int = 1):
                 label = name if counts[name] == 1 else f"{name} {i + 1}"
                 procs[label] = subprocess.Popen(
                     [sys.executable, "-m", "clients.cli.main", "serve", name],
-                    env={**env, f"CLOUDSKETCH_{name.upper()}_PORT": str(port)},
+                    env={  # each process its own metrics port, replicas too
+                        **env,
+                        f"CLOUDSKETCH_{name.upper()}_PORT": str(port),
+                        f"CLOUDSKETCH_{name.upper()}_METRICS_PORT": str(free_port()),
+                    },
                     stdout=subprocess.DEVNULL,
                     start_new_session=True,
                 )
