@@ -27,7 +27,7 @@ from .query_turns import QueryTurns
 from .records import VIEW_DTYPE, CatalogEntry, Hit
 from .view_refinement import ViewDrawer, ViewRefinement
 
-REFINED_RINGS_KEPT = 4096  # described rings of view refinement (6 views of a 256-float descriptor: 6 KB)
+REFINED_RINGS_KEPT = 2048  # described rings of view refinement (6 views of galif-cnn's 1,128 floats: 27 KB each)
 
 
 @dataclass(frozen=True)
