@@ -1,8 +1,8 @@
 """Retrieval accuracy of a sketch index with the SHREC measures (see bench/metrics.py).
 
-    python -m bench.eval_retrieval --index DIR --queries human [--quickdraw DIR] --out human.json
+    python -m bench.eval_retrieval --index DIR --queries human [--quickdraw DIR] [--split report] --out human.json
     python -m bench.eval_retrieval --index DIR --queries synthetic --models DIR --seed 0 \\
-        [--per-model 2] --out synthetic.json [--plots DIR]
+        [--per-model 2] [--random-roll] --out synthetic.json [--plots DIR]
     python -m bench.eval_retrieval --compare a.json b.json --plots DIR   # plots of several runs
 
 Each query ranks every model of the index (SketchIndex.search with k = number of models); a model's
@@ -12,7 +12,10 @@ searched as drawn and turned by the service's query turns (--turns, services.ret
 --turns 0 for the sketch as drawn only), and the top models re-scored at views drawn around the
 sketch's (--refine-top, services.retrieval.view_refinement; 0: off), drawn in-process from the
 meshes the index's catalog names, with the index's category calibration (--category-turns;
-'cv' measures a calibration honestly: each half of the doodles calibrated on the other). Prints a table
+'tune' calibrates on the tuning half of the doodles, to measure on the report half; 'cv': each half
+calibrated on the other). --split picks a half of quickdraw_dev (bench.doodle_split: settings are
+chosen on 'tune', headline figures measured on 'report'). --random-roll turns every synthetic sketch
+by a random angle in the image plane (the hit's roll is then compared with it). Prints a table
 (means over queries, per-class NN) and writes JSON with the measures, per-class figures, the
 precision-recall curve, timings, every query's outcome, and the command, data, seed and machine.
 Plots (precision-recall curves, per-class NN bars) are PNGs drawn with OpenCV (matplotlib is not a
@@ -33,7 +36,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from bench import metrics
+from bench import doodle_split, metrics
 from bench.progress import progress_bar
 from bench.queries import (
     DEFAULT_MODELS,
@@ -47,7 +50,7 @@ from bench.queries import (
 from bench.report import machine, print_result, save_results
 from services.retrieval.class_pooling import ClassPooling
 from services.retrieval.config import RetrievalConfig
-from services.retrieval.query_turns import QueryTurns
+from services.retrieval.query_turns import QueryTurns, evenly_spaced
 from services.retrieval.view_refinement import ViewRefinement
 
 # OpenSSE (C++ tools, default parameters, 1000 words) on quickdraw_dev, 380 models: the reference figures.
@@ -130,7 +133,9 @@ def evaluate(
             rec["error"] = error
         if target is not None and hits and hits[0].model_id == target and "direction" in q.meta:
             rec["view_error_deg"] = round(_angle_deg(hits[0].direction, q.meta["direction"]), 2)
-        for key in ("offset_deg", "elevation_deg", "line_width"):
+            if "roll_deg" in q.meta:  # the sketch was turned by roll_deg: the hit's roll should say so
+                rec["roll_error_deg"] = round(abs((hits[0].roll_deg - q.meta["roll_deg"] + 180.0) % 360.0 - 180.0), 2)
+        for key in ("offset_deg", "elevation_deg", "line_width", "roll_deg"):
             if key in q.meta:
                 rec[key] = q.meta[key]
         records.append(rec)
@@ -161,6 +166,12 @@ def evaluate(
             "median": float(np.median(view_err)),
             "within_30": float(np.mean(np.asarray(view_err) <= 30)),
         }
+    roll_err = [r["roll_error_deg"] for r in records if "roll_error_deg" in r]
+    if roll_err:
+        summary["hit_roll_error_deg"] = {
+            "median": float(np.median(roll_err)),
+            "within_30": float(np.mean(np.asarray(roll_err) <= 30)),
+        }
     return summary
 
 
@@ -179,22 +190,32 @@ def make_queries(
     human_scale_to: float | None = None,
     classes: Sequence[str] | None = None,
     limit: int | None = None,
+    split: str = "all",
+    random_roll: bool = False,
 ) -> tuple[Iterable[Query], dict]:
-    """The query iterable and a description of it (for the results)."""
+    """The query iterable and a description of it (for the results). split: a half of quickdraw_dev
+    (bench.doodle_split; human queries only); random_roll: synthetic sketches turned at random."""
     from services.core.views import view_set
 
     if query_set == "human":
-        qs = quickdraw_queries(quickdraw_dir, width=human_width, scale_to=human_scale_to, classes=classes)
+        if random_roll:
+            raise ValueError("--random-roll turns synthetic sketches (--queries synthetic)")
+        qs = doodle_split.select(
+            quickdraw_queries(quickdraw_dir, width=human_width, scale_to=human_scale_to, classes=classes), split
+        )
         qs = qs[:limit] if limit else qs
         return qs, {
             "set": "human",
             "data": str(quickdraw_dir),
+            "split": split,
             "width_px": human_width,
             "scale_to": human_scale_to,
             "queries": len(qs),
         }
     if query_set != "synthetic":
         raise ValueError(f"query set must be 'synthetic' or 'human', got {query_set!r}")
+    if split != "all":
+        raise ValueError("--split picks a half of the doodles (--queries human)")
     cam = dict(index.camera_params)
     line_mode = cam.pop("line_mode", "contours+creases")
     cam = {
@@ -217,6 +238,7 @@ def make_queries(
         camera_kw=cam,
         line_mode=line_mode,
         model_ids=chosen,
+        random_roll=random_roll,
     )
     return qs, {
         "set": "synthetic",
@@ -228,6 +250,7 @@ def make_queries(
         "line_widths": list(line_widths),
         "line_mode": line_mode,
         "camera": cam,
+        "random_roll": random_roll,
         "queries": per_model * len(chosen),
     }
 
@@ -254,11 +277,25 @@ def part_index(index, part: str):
     return out
 
 
+def parse_turns(spec: str) -> tuple:
+    """--turns: degrees, comma-separated ('0,90,270'), or 'every:30' (evenly round the circle)."""
+    if spec.strip().startswith("every:"):
+        step = float(spec.split(":", 1)[1])
+        count = 360.0 / step if step > 0 else 0.0
+        if not count.is_integer():
+            raise ValueError(f"--turns every:D needs D to divide 360, got {spec!r}")
+        return evenly_spaced(int(count))
+    try:
+        return tuple(float(d) for d in spec.split(",") if d.strip())
+    except ValueError:
+        raise ValueError(f"--turns: expected degrees, comma-separated, or every:D, got {spec!r}") from None
+
+
 def parse_category_turns(spec: str | None):
-    """--category-turns: None or 'index' (the index's own turns and offsets), 'none' (neither), 'cv'
-    (both cross-validated, human queries), or 'Ant:90,Bird:90+270' (category:degrees, + between a
-    category's turns; no offsets)."""
-    if spec in (None, "index", "none", "cv"):
+    """--category-turns: None or 'index' (the index's own turns and offsets), 'none' (neither), 'tune'
+    (both calibrated on the tuning half of the doodles), 'cv' (both cross-validated, human queries), or
+    'Ant:90,Bird:90+270' (category:degrees, + between a category's turns; no offsets)."""
+    if spec in (None, "index", "none", "tune", "cv"):
         return spec
     out = {}
     for part in filter(None, (x.strip() for x in spec.split(","))):
@@ -288,6 +325,22 @@ def cross_validated_turns(index, queries: Sequence[Query], folds: int = 2, pooli
     return (lambda q: per_fold[fold[q.key_id]]), described
 
 
+def tuning_calibration(index, quickdraw_dir, pooling=None, offsets=None, width: int = 3, scale_to=None) -> dict:
+    """Category turns and offsets calibrated on the tuning half of the doodles (bench.doodle_split),
+    set on the index; returns the calibration's JSON."""
+    from services.retrieval.category_calibration import calibrate_categories
+
+    tuning = doodle_split.select(quickdraw_queries(quickdraw_dir, width=width, scale_to=scale_to), "tune")
+    calibration = calibrate_categories(
+        index,
+        [(q.image, q.psb_class) for q in tuning],
+        pooling=pooling,
+        **({} if offsets is None else {"offsets": offsets}),
+    )
+    index.set_category_calibration(calibration.turns, calibration.offsets)
+    return {"calibrated_on": "tune", **calibration.to_json()}
+
+
 def run(
     index_dir: Path | str,
     query_set: str,
@@ -309,7 +362,7 @@ def run(
     (result["parts"]). pooling: the ClassPooling to rank with (default: the retrieval service's
     configured default). turns, refinement: the QueryTurns and ViewRefinement (default: the service's).
     category_turns: see parse_category_turns (a dict sets them); calibration_offsets: the offsets 'cv'
-    tries (default: the calibration's). query_kw: see make_queries."""
+    and 'tune' try (default: the calibration's). query_kw: see make_queries."""
     from services.retrieval.index import SketchIndex
 
     pooling = RetrievalConfig().pooling if pooling is None else pooling
@@ -323,11 +376,23 @@ def run(
     if parts or category_turns == "cv":
         queries = list(queries)
     per_query_turns, calibration = None, None
+    split = query_kw.get("split", "all")
     if category_turns == "cv":
-        if query_set != "human":
-            raise ValueError("cross-validated category turns need labelled human sketches (--queries human)")
+        if query_set != "human" or split != "all":
+            raise ValueError("cross-validated category turns need all the doodles (--queries human --split all)")
         per_query_turns, calibration = cross_validated_turns(
             index, queries, pooling=pooling, offsets=calibration_offsets
+        )
+    elif category_turns == "tune":
+        if query_set == "human" and split != "report":
+            raise ValueError("a calibration on the tuning half is measured on the report half (--split report)")
+        calibration = tuning_calibration(
+            index,
+            quickdraw_dir,
+            pooling,
+            calibration_offsets,
+            query_kw.get("human_width", 3),
+            query_kw.get("human_scale_to"),
         )
     elif category_turns == "none":
         index.set_category_calibration({})
@@ -357,13 +422,13 @@ def run(
     }
     result["class_pooling"] = {"weight": pooling.weight, "top": pooling.top}
     result["query_turns"] = {"degrees": list(turns.degrees), "penalty": turns.penalty}
-    result["category_turns"] = (
-        {"cross_validated": calibration}
-        if calibration is not None
-        else {c: list(d) for c, d in index.category_turns.items()}
-    )
-    if calibration is None:
+    if category_turns == "cv":
+        result["category_turns"] = {"cross_validated": calibration}
+    else:
+        result["category_turns"] = {c: list(d) for c, d in index.category_turns.items()}
         result["category_offsets"] = index.category_offsets
+        if calibration is not None:
+            result["calibration"] = calibration
     result["view_refinement"] = {"top": refinement.top, "ring": refinement.ring, "ring_deg": refinement.ring_deg}
     result["machine"] = machine()
     result["date"] = time.strftime("%Y-%m-%d %H:%M")
@@ -612,6 +677,17 @@ def main(argv=None) -> int:
         default=None,
         help="rescale human drawings to this longer side (px) before rasterising",
     )
+    p.add_argument(
+        "--split",
+        choices=doodle_split.SPLITS,
+        default="all",
+        help="human queries: the tuning or the report half of quickdraw_dev (bench/splits), or all",
+    )
+    p.add_argument(
+        "--random-roll",
+        action="store_true",
+        help="synthetic: every sketch turned in the image plane by an angle drawn uniformly at random",
+    )
     p.add_argument("--classes", help="comma-separated classes to query (default all)")
     p.add_argument("--limit", type=int, help="at most this many queries (development)")
     p.add_argument("--label", help="name of this run in tables and plots")
@@ -636,8 +712,8 @@ def main(argv=None) -> int:
     p.add_argument(
         "--turns",
         default=",".join(str(d) for d in RetrievalConfig.query_turns),
-        help="quarter turns (degrees, comma-separated) the sketch is also searched at (default: the "
-        "retrieval service's; 0: the sketch as drawn only)",
+        help="turns (degrees, comma-separated, 0 first) the sketch is also searched at, or every:D for "
+        "turns every D degrees (default: the retrieval service's; 0: the sketch as drawn only)",
     )
     p.add_argument(
         "--turn-penalty",
@@ -648,14 +724,15 @@ def main(argv=None) -> int:
     p.add_argument(
         "--category-turns",
         default="index",
-        help="'index' (its own turns and offsets, default), 'none', 'cv' (human queries: calibrated "
-        "on the other half of the sketches, services.retrieval.category_calibration) or "
-        "Category:degrees,...",
+        help="'index' (its own turns and offsets, default), 'none', 'tune' (calibrated on the tuning half "
+        "of the doodles, services.retrieval.category_calibration), 'cv' (human queries: each half "
+        "calibrated on the other) or Category:degrees,...",
     )
     p.add_argument(
         "--calibration-offsets",
         default=None,
-        help="with --category-turns cv: the category offsets to try (comma-separated; default the calibration's)",
+        help="with --category-turns cv or tune: the category offsets to try (comma-separated; default "
+        "the calibration's)",
     )
     p.add_argument(
         "--refine-top",
@@ -679,11 +756,17 @@ def main(argv=None) -> int:
         p.error("--index is required (or --compare)")
     try:
         pooling = ClassPooling(a.class_pooling, a.class_pooling_top)
-        turns = QueryTurns(tuple(float(d) for d in a.turns.split(",") if d.strip()), a.turn_penalty)
+        turns = QueryTurns(parse_turns(a.turns), a.turn_penalty)
         refinement = ViewRefinement(a.refine_top, a.refine_ring, a.refine_ring_deg)
         category_turns = parse_category_turns(a.category_turns)
-        if category_turns == "cv" and a.queries != "human":
-            raise ValueError("--category-turns cv needs labelled human sketches (--queries human)")
+        if category_turns == "cv" and (a.queries != "human" or a.split != "all"):
+            raise ValueError("--category-turns cv needs all the doodles (--queries human --split all)")
+        if category_turns == "tune" and a.queries == "human" and a.split != "report":
+            raise ValueError("--category-turns tune calibrates on the tuning half: measure on --split report")
+        if a.split != "all" and a.queries != "human":
+            raise ValueError("--split picks a half of the doodles (--queries human)")
+        if a.random_roll and a.queries != "synthetic":
+            raise ValueError("--random-roll turns synthetic sketches (--queries synthetic)")
     except ValueError as exc:
         p.error(str(exc))
     result = run(
@@ -710,6 +793,8 @@ def main(argv=None) -> int:
         human_scale_to=a.human_scale,
         classes=a.classes.split(",") if a.classes else None,
         limit=a.limit,
+        split=a.split,
+        random_roll=a.random_roll,
     )
     result["command"] = "python -m bench.eval_retrieval " + " ".join(argv if argv is not None else sys.argv[1:])
     if a.label:

@@ -3,8 +3,10 @@
 synthetic_queries: for each model, line drawings from random view directions that are not
 database views (between min_offset_deg and max_offset_deg from the nearest of the index's view
 set), drawn with a random line width and redrawn by simulation.doodles.doodle (wobble, broken
-strokes, uneven pressure). Every model's queries depend only on the seed and the model's id, so a
-subset of models gets the same queries as the full set.
+strokes, uneven pressure); with random_roll, each then turned in the image plane by an angle drawn
+uniformly from [0, 360) (as a sketch of a scan in any pose; the upright sketches stay the same).
+Every model's queries depend only on the seed and the model's id, so a subset of models gets the
+same queries as the full set.
 
 quickdraw_queries: the Quick, Draw! drawings in ../shared/data/quickdraw_dev, rasterised from
 their strokes (anti-aliased polylines of a fixed width on a white canvas sized from the stroke
@@ -92,9 +94,12 @@ def sketch_plan(
     max_offset_deg: float | None = 12.0,
     line_widths: Sequence[int] = LINE_WIDTHS,
     perturb: bool = True,
+    random_roll: bool = False,
 ) -> list[dict]:
-    """What each of a model's synthetic sketches will be: direction, offset, width, doodle seed."""
+    """What each of a model's synthetic sketches will be: direction, offset, width, doodle seed (and
+    roll: from a generator of its own, so that the rest of the plan is the upright one's)."""
     rng = model_rng(seed, model_id)
+    roll_rng = np.random.default_rng([int(seed), zlib.crc32(model_id.encode()), 1])
     dirs = off_view_directions(per_model, rng, views, min_offset_deg, max_offset_deg)
     plans = []
     for j, d in enumerate(dirs):
@@ -112,6 +117,8 @@ def sketch_plan(
                 breaks=int(rng.integers(4, 16)),
                 break_px=int(rng.integers(3, 7)),
             )
+        if random_roll:
+            plan["roll_deg"] = round(float(roll_rng.uniform(0.0, 360.0)), 2) % 360.0
         plans.append(plan)
     return plans
 
@@ -119,9 +126,10 @@ def sketch_plan(
 def render_sketch(
     renderer, mesh, plan: dict, camera_kw: dict | None = None, line_mode: str = "contours+creases"
 ) -> np.ndarray:
-    """The line drawing of one plan (see sketch_plan), doodled when the plan says so."""
+    """The line drawing of one plan (see sketch_plan), doodled and turned when the plan says so."""
     from services.core.camera import Camera
     from services.render.line_drawing import draw
+    from services.retrieval.query_turns import turn_image
     from simulation.doodles import doodle
 
     camera = Camera.from_direction(plan["direction"], **(camera_kw or {"width": 256, "height": 256}))
@@ -134,6 +142,8 @@ def render_sketch(
             breaks=plan["breaks"],
             break_px=plan["break_px"],
         )
+    if "roll_deg" in plan:  # counter-clockwise on screen, as a hit's roll
+        image = turn_image(image, plan["roll_deg"])
     return image
 
 
@@ -156,6 +166,7 @@ def synthetic_queries(
     line_mode: str = "contours+creases",
     model_ids: Sequence[str] | None = None,
     renderer=None,
+    random_roll: bool = False,
 ) -> Iterator[Query]:
     """Yield per_model synthetic sketches of every model (or of model_ids) under models_dir.
 
@@ -180,7 +191,7 @@ def synthetic_queries(
         for entry in entries:
             mesh, _ = store.load(entry.id)
             for plan in sketch_plan(
-                entry.id, per_model, seed, views, min_offset_deg, max_offset_deg, line_widths, perturb
+                entry.id, per_model, seed, views, min_offset_deg, max_offset_deg, line_widths, perturb, random_roll
             ):
                 image = render_sketch(renderer, mesh, plan, camera_kw, line_mode)
                 yield Query(

@@ -30,7 +30,9 @@ class RetrievalConfig(ServiceConfig):
     class_pooling: float = 0.7
     class_pooling_top: int = 4
     # Query turns (services.retrieval.query_turns): the sketch is also searched turned by these
-    # quarter turns (degrees, counter-clockwise), a turned match losing query_turn_penalty; (0,): off.
+    # angles (degrees, counter-clockwise, 0 first), a turned match losing query_turn_penalty; (0,):
+    # off. [0, 90, 270] finds models stored on their side; every 30 degrees (12 turns, each one
+    # more descriptor and scan of the index) finds sketches drawn turned by any angle.
     query_turns: tuple = (0,)
     query_turn_penalty: float = 0.03
     # View refinement (services.retrieval.view_refinement): the refine_top best models re-scored at

@@ -256,7 +256,7 @@ class SketchIndex:
             return vectors
         if not turns.active:
             return np.asarray(self.descriptor.compute(query), dtype=np.float32).reshape(1, -1)
-        return np.stack([self.descriptor.compute(t) for t in turns.turned(query)]).astype(np.float32)
+        return np.asarray(self.descriptor.compute_many(turns.turned(query)), dtype=np.float32)
 
     def _ranked(self, vectors: np.ndarray, turns: QueryTurns, k: int, options: SearchOptions) -> list[Hit]:
         per_model = options.views_per_model

@@ -1,11 +1,16 @@
-"""Query turns: the sketch is also searched turned by quarter turns, for models stored on their side.
+"""Query turns: the sketch is also searched turned in the image plane, for models stored on their
+side and for sketches drawn turned.
 
 The database views are rendered with the camera's up along the model file's +Y, but meshes come in
 arbitrary poses (PSB's ants stand on their tails, some chairs lie on their backs): no view of such a
-model shows it upright, the way people draw. Searching the sketch turned by 90 and 270 degrees
-(exact quarter turns, np.rot90) finds them; a turned match scores its cosine minus `penalty`, so an
-upright match wins a near tie (people draw upright). The hit says which turn matched (its roll), so
-ICP starts from the database camera turned the same way. BENCHMARKS.md has what it changed.
+model shows it upright, the way people draw. And a scan comes in any pose, so a person sketching
+what the scan's camera shows draws the object turned by any angle against the database's views.
+Searching the sketch turned by 90 and 270 degrees finds the first; turns evenly round the circle
+(`evenly_spaced(n)`) the second, the descriptor bridging what lies between two turns. Quarter
+turns are exact (np.rot90); other turns rotate the sketch about its centre onto a canvas that
+holds all of it. A turned match scores its cosine minus `penalty`, so an upright match wins a near
+tie (people draw upright). The hit says which turn matched (its roll), so ICP starts from the
+database camera turned the same way. BENCHMARKS.md has what it changed and what it costs.
 
 Turned for every category, the sketch also finds wrong models that happen to match it turned, so
 `degrees` is off by default. `by_category` turns a category's views only, unpenalised, and `offsets`
@@ -20,8 +25,10 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
+MAX_TURNS = 72  # every 5 degrees: each turn costs a descriptor and a scan of the index
 MAX_OFFSET = 0.1  # a category offset moves cosines by at most this (calibrated ones are a few hundredths)
 
 
@@ -37,15 +44,50 @@ def quarter_turns(degrees: Sequence, what: str = "query turns") -> tuple[int, ..
     return out
 
 
+def plane_turns(degrees: Sequence, what: str = "query turns") -> tuple[float, ...]:
+    """degrees as distinct angles in [0, 360) (ValueError naming `what` otherwise); whole ones as ints."""
+    try:
+        out = tuple(float(d) for d in degrees)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be angles in degrees, got {tuple(degrees)}") from None
+    if any(not (np.isfinite(d) and 0 <= d < 360) for d in out) or len(set(out)) != len(out):
+        raise ValueError(f"{what} must be distinct angles in [0, 360) degrees, got {tuple(degrees)}")
+    return tuple(int(d) if d.is_integer() else d for d in out)
+
+
+def evenly_spaced(count: int) -> tuple[float, ...]:
+    """count turns evenly round the circle, 0 first: evenly_spaced(12) is every 30 degrees."""
+    if not isinstance(count, (int, np.integer)) or not 1 <= count <= MAX_TURNS:
+        raise ValueError(f"the number of turns must be 1-{MAX_TURNS}, got {count!r}")
+    return plane_turns([round(360.0 * i / count, 6) for i in range(count)])
+
+
+def turn_image(image: np.ndarray, degrees: float) -> np.ndarray:
+    """The image turned counter-clockwise on screen by `degrees` about its centre, on a canvas that
+    holds all of it, the new corners filled with the image's background (its border's median)."""
+    if degrees % 90 == 0:
+        return np.ascontiguousarray(np.rot90(image, int(degrees) // 90 % 4))
+    h, w = image.shape[:2]
+    matrix = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), float(degrees), 1.0)
+    c, s = abs(matrix[0, 0]), abs(matrix[0, 1])
+    size = (int(np.ceil(w * c + h * s)), int(np.ceil(w * s + h * c)))
+    matrix[:, 2] += ((size[0] - 1) / 2 - (w - 1) / 2, (size[1] - 1) / 2 - (h - 1) / 2)
+    edge = np.concatenate([image[0], image[-1], image[:, 0], image[:, -1]])
+    border = tuple(float(b) for b in np.atleast_1d(np.median(edge, axis=0)))
+    return cv2.warpAffine(image, matrix, size, flags=cv2.INTER_LINEAR, borderValue=border)
+
+
 @dataclass(frozen=True)
 class QueryTurns:
-    degrees: tuple = (0, 90, 270)  # counter-clockwise quarter turns of the sketch; () or (0,): off
+    degrees: tuple = (0, 90, 270)  # counter-clockwise turns of the sketch, in degrees; () or (0,): off
     penalty: float = 0.03  # subtracted from a turned match's cosine
     by_category: tuple = ()  # ((category, (degrees, ...)), ...): turns for that category's views only
     offsets: tuple = ()  # ((category, offset), ...): added to that category's cosines
 
     def __post_init__(self):
-        degrees = quarter_turns(self.degrees)
+        degrees = plane_turns(self.degrees)
+        if len(degrees) > MAX_TURNS:
+            raise ValueError(f"at most {MAX_TURNS} query turns, got {len(degrees)}")
         if degrees and degrees[0] != 0:
             raise ValueError(f"query turns must start with 0 (the sketch as drawn), got {self.degrees}")
         if not 0.0 <= self.penalty <= 1.0:
@@ -71,7 +113,7 @@ class QueryTurns:
         return QueryTurns(self.degrees, self.penalty, tuple(turns.items()), tuple((offsets or {}).items()))
 
     @property
-    def all_degrees(self) -> tuple[int, ...]:
+    def all_degrees(self) -> tuple[float, ...]:
         """Every turn some category is searched at, the sketch as drawn (0) first."""
         extra = {d for _, ds in self.by_category for d in ds} | set(self.degrees)
         return (0, *sorted(extra - {0}))
@@ -83,9 +125,9 @@ class QueryTurns:
 
     def turned(self, sketch: np.ndarray) -> list[np.ndarray]:
         """The sketch turned by each of all_degrees, in order."""
-        return [np.ascontiguousarray(np.rot90(sketch, d // 90)) for d in self.all_degrees]
+        return [turn_image(sketch, d) for d in self.all_degrees]
 
-    def penalty_of(self, category: str, degree: int) -> float:
+    def penalty_of(self, category: str, degree: float) -> float:
         """What a match of the sketch turned by `degree` with `category`'s views loses (less the
         category's offset); inf: not searched."""
         offset = dict(self.offsets).get(category, 0.0)
@@ -103,5 +145,7 @@ class QueryTurns:
         return float((360 - self.all_degrees[turn]) % 360)
 
     def penalty_for_roll(self, category: str, roll_deg: float) -> float:
-        """penalty_of for the turn a hit's roll came from."""
-        return self.penalty_of(category, int(round(360 - roll_deg)) % 360)
+        """penalty_of for the turn a hit's roll came from (the nearest of all_degrees)."""
+        turn = (360.0 - float(roll_deg)) % 360.0
+        gaps = [abs((d - turn + 180.0) % 360.0 - 180.0) for d in self.all_degrees]
+        return self.penalty_of(category, self.all_degrees[int(np.argmin(gaps))])

@@ -208,4 +208,17 @@ def test_eval_cli_refuses_a_bad_class_pooling(capsys):
     assert "expected Category:degrees" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["--index", "unused", "--queries", "synthetic", "--category-turns", "cv"])
-    assert "needs labelled human sketches" in capsys.readouterr().err
+    assert "needs all the doodles" in capsys.readouterr().err
+    for args, message in (
+        (["--category-turns", "tune"], "measure on --split report"),
+        (["--category-turns", "tune", "--split", "tune"], "measure on --split report"),
+        (["--category-turns", "cv", "--split", "report"], "needs all the doodles"),
+        (["--queries", "synthetic", "--split", "report"], "a half of the doodles"),
+        (["--random-roll"], "turns synthetic sketches"),
+        (["--turns", "every:7"], "divide 360"),
+        (["--turns", "0,x"], "expected degrees"),
+        (["--turns", "0,400"], "in [0, 360)"),
+    ):
+        with pytest.raises(SystemExit):
+            main(["--index", "unused", *args])
+        assert message in capsys.readouterr().err, args

@@ -127,6 +127,17 @@ def test_sketch_plan_is_reproducible_and_per_model():
     assert widths == set(bq.LINE_WIDTHS)
 
 
+def test_a_random_roll_leaves_the_rest_of_the_plan_as_upright():
+    views = opensse_102()
+    upright = bq.sketch_plan("Chair/101", 5, 7, views)
+    rolled = bq.sketch_plan("Chair/101", 5, 7, views, random_roll=True)
+    assert [{k: v for k, v in p.items() if k != "roll_deg"} for p in rolled] == upright
+    assert rolled == bq.sketch_plan("Chair/101", 5, 7, views, random_roll=True)
+    rolls = [p["roll_deg"] for i in range(100) for p in bq.sketch_plan(f"X/{i}", 2, 0, views, random_roll=True)]
+    assert all(0 <= r < 360 for r in rolls) and len(set(rolls)) > 190
+    assert np.histogram(rolls, bins=4, range=(0, 360))[0].min() >= 30  # uniform: 50 a quarter
+
+
 @pytest.fixture(scope="module")
 def two_models(tmp_path_factory):
     root = tmp_path_factory.mktemp("models")
@@ -162,3 +173,17 @@ def test_synthetic_queries_render_reproducibly(two_models):
         assert 5.0 <= bq.offset_deg(np.array(q.meta["direction"]), opensse_102())[0] <= 12.0
     with pytest.raises(ValueError, match="not under"):
         next(bq.synthetic_queries(two_models, model_ids=["Nope/1"], renderer=object()))
+
+
+def test_random_roll_turns_the_upright_sketch(two_models):
+    from services.retrieval.query_turns import turn_image
+
+    renderer = bq.make_renderer()
+    try:
+        upright = list(bq.synthetic_queries(two_models, per_model=2, seed=5, renderer=renderer))
+        rolled = list(bq.synthetic_queries(two_models, per_model=2, seed=5, renderer=renderer, random_roll=True))
+    finally:
+        renderer.close()
+    for u, r in zip(upright, rolled, strict=True):
+        assert u.key_id == r.key_id and 0 <= r.meta["roll_deg"] < 360 and "roll_deg" not in u.meta
+        assert np.array_equal(r.image, turn_image(u.image, r.meta["roll_deg"]))
