@@ -73,13 +73,15 @@ def evaluate(
     turns=None,
     refinement=None,
     category_turns=None,
+    search_input=None,
 ) -> dict:
     """Rank all models of `index` for every query and measure. Queries of a class the index does
     not hold are skipped (counted); a query the descriptor cannot encode (no strokes) gets an
     empty ranking, so it scores 0. pooling, turns, refinement: the ClassPooling, QueryTurns and
     ViewRefinement the ranking uses (as the service does; refinement draws with a LocalDrawer).
     category_turns: query -> the category (turns, offsets) to search it with (cross-validation); None:
-    the index's."""
+    the index's. search_input: query -> what the index searches (default its image; QueryVectors
+    computed once serve a sweep of settings, bench.tune_retrieval)."""
     from services.retrieval.index import SearchOptions
     from services.retrieval.view_drawers import LocalDrawer
 
@@ -110,7 +112,7 @@ def evaluate(
         if category_turns is not None:
             index.set_category_calibration(*category_turns(q))
         try:
-            hits = index.search(q.image, options)
+            hits = index.search(q.image if search_input is None else search_input(q), options)
         except ValueError as exc:  # e.g. "sketch has no strokes"
             hits, error = [], str(exc)
             failed += 1
