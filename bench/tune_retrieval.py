@@ -4,6 +4,8 @@ of the query turns' penalty, each setting measured on the same sketches.
     python -m bench.tune_retrieval --index DIR [--split tune] \\
         [--pooling 0,0.5:3,0.6:4,0.7:3,0.7:4,0.7:5,0.8:4] [--turns every:30 --penalties 0.02,0.04,0.06] \\
         [--out F.json]
+    python -m bench.tune_retrieval --index DIR --queries synthetic --seed 1 --per-model 1 --random-roll \\
+        --pooling 0.7:4 --turns every:30 --penalties 0.02,0.04,0.06
 
 Every doodle of the split (bench.doodle_split; 'tune' by default: settings are chosen there and
 measured on 'report') is described once at every turn searched, and each setting ranks those vectors
@@ -11,8 +13,10 @@ measured on 'report') is described once at every turn searched, and each setting
 only, so it changes no class figure) and uncalibrated (category calibration is fitted after, with the
 pooling chosen). --pooling: weight:top pairs, a bare 0 for no pooling; --turns and --penalties: the
 sketch also searched turned (bench.eval_retrieval.parse_turns), each penalty tried with the first
-pooling setting given after 0. Prints a table (NN, mAP, mean over classes, lowest class) and writes
-JSON with every setting's measures.
+pooling setting given after 0. --queries synthetic: sketches of the index's models instead (as
+bench.eval_retrieval draws them; a seed other than the reported figures' keeps the choice apart from
+them), for the turns' penalty against sketches drawn turned. Prints a table (NN, mAP, mean over
+classes, top-1, lowest class) and writes JSON with every setting's measures.
 """
 
 from __future__ import annotations
@@ -25,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from bench import doodle_split
-from bench.eval_retrieval import evaluate, parse_turns
-from bench.queries import DEFAULT_QUICKDRAW, quickdraw_queries
+from bench.eval_retrieval import evaluate, make_queries, parse_turns
+from bench.queries import DEFAULT_MODELS, DEFAULT_QUICKDRAW
 from bench.report import machine, print_result, save_results
 from services.retrieval.class_pooling import ClassPooling
 from services.retrieval.query_turns import QueryTurns
@@ -92,15 +96,17 @@ def _describe(index, image, turns: QueryTurns):
 
 def table(result: dict) -> str:
     lines = [
-        f"{result['queries']} doodles ({result['split']}), index {result['index']}",
-        f"{'pooling':12s}{'turns':>8s}{'penalty':>9s}{'NN':>8s}{'mAP':>8s}{'cls NN':>8s}{'cls mAP':>8s}  lowest",
+        f"{result['queries']} {result['set']} queries ({result['split']}), index {result['index']}",
+        f"{'pooling':12s}{'turns':>8s}{'penalty':>9s}{'NN':>8s}{'mAP':>8s}{'cls NN':>8s}{'cls mAP':>8s}"
+        f"{'top-1':>8s}  lowest",
     ]
     for r in result["settings"]:
         p, t = r["class_pooling"], r["query_turns"]
         low = min(r["per_class_nn"].items(), key=lambda kv: kv[1])
         lines.append(
             f"{p['weight']:.2f}:{p['top']:<7d}{len(t['degrees']):8d}{t['penalty']:9.3f}{r['mean']['nn']:8.3f}"
-            f"{r['mean']['map']:8.3f}{r['class_mean']['nn']:8.3f}{r['class_mean']['map']:8.3f}  {low[0]} {low[1]:.2f}"
+            f"{r['mean']['map']:8.3f}{r['class_mean']['nn']:8.3f}{r['class_mean']['map']:8.3f}"
+            f"{r['mean'].get('top1') or 0.0:8.3f}  {low[0]} {low[1]:.2f}"
         )
     return "\n".join(lines)
 
@@ -110,8 +116,14 @@ def main(argv=None) -> int:
         prog="python -m bench.tune_retrieval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("--index", type=Path, required=True)
+    p.add_argument("--queries", choices=("human", "synthetic"), default="human")
     p.add_argument("--quickdraw", type=Path, default=DEFAULT_QUICKDRAW)
-    p.add_argument("--split", choices=doodle_split.SPLITS, default="tune")
+    p.add_argument("--split", choices=doodle_split.SPLITS, default="tune", help="human queries: which doodles")
+    p.add_argument("--models", type=Path, default=DEFAULT_MODELS, help="synthetic: the meshes drawn")
+    p.add_argument("--seed", type=int, default=1, help="synthetic: the sketches' seed")
+    p.add_argument("--per-model", type=int, default=1)
+    p.add_argument("--random-roll", action="store_true", help="synthetic: turned by random angles")
+    p.add_argument("--limit", type=int, help="synthetic: at most this many, spread over the classes")
     p.add_argument("--pooling", default="0,0.5:3,0.6:4,0.7:3,0.7:4,0.7:5,0.8:4")
     p.add_argument("--turns", default=None, help="also search turned: degrees or every:D")
     p.add_argument("--penalties", default="0.02,0.04,0.06")
@@ -127,12 +139,26 @@ def main(argv=None) -> int:
     from services.retrieval.index import SketchIndex
 
     index = SketchIndex.load(a.index)
-    queries = doodle_split.select(quickdraw_queries(a.quickdraw), a.split)
+    synthetic = a.queries == "synthetic"
+    made, described = make_queries(
+        index,
+        a.queries,
+        a.models,
+        a.quickdraw,
+        a.seed,
+        a.per_model,
+        split="all" if synthetic else a.split,
+        random_roll=a.random_roll and synthetic,
+        limit=a.limit if synthetic else None,
+    )
+    queries = list(made)
     t0 = time.perf_counter()
     result = {
         "command": "python -m bench.tune_retrieval " + " ".join(argv if argv is not None else sys.argv[1:]),
         "index": str(a.index),
-        "split": a.split,
+        "set": a.queries,
+        "split": "all" if synthetic else a.split,
+        "queries_made": described,
         "queries": len(queries),
         "settings": sweep(index, queries, poolings, turns, penalties),
         "machine": machine(),
