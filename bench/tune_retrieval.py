@@ -57,7 +57,7 @@ def sweep(index, queries, poolings, turns: QueryTurns | None = None, penalties=(
     t0 = time.perf_counter()
     vectors = {q.key_id: _describe(index, q.image, QueryTurns(degrees, 0.0)) for q in queries}
     describe_s = time.perf_counter() - t0
-    settings = [(p, QueryTurns((0,))) for p in poolings]
+    settings = [(p, QueryTurns((0,), 0.0)) for p in poolings]
     if turns is not None:
         base = next((p for p in poolings if p.active), poolings[0])
         settings += [(base, QueryTurns(degrees, float(pen))) for pen in penalties]
@@ -103,10 +103,12 @@ def table(result: dict) -> str:
     for r in result["settings"]:
         p, t = r["class_pooling"], r["query_turns"]
         low = min(r["per_class_nn"].items(), key=lambda kv: kv[1])
+        top1 = r["mean"].get("top1")
         lines.append(
             f"{p['weight']:.2f}:{p['top']:<7d}{len(t['degrees']):8d}{t['penalty']:9.3f}{r['mean']['nn']:8.3f}"
             f"{r['mean']['map']:8.3f}{r['class_mean']['nn']:8.3f}{r['class_mean']['map']:8.3f}"
-            f"{r['mean'].get('top1') or 0.0:8.3f}  {low[0]} {low[1]:.2f}"
+            + (f"{top1:8.3f}" if top1 is not None else f"{'-':>8s}")
+            + f"  {low[0]} {low[1]:.2f}"
         )
     return "\n".join(lines)
 

@@ -8,7 +8,8 @@ The sketches are the first doodles of the report half of quickdraw_dev (bench.do
 per class in turn. Each search is SketchIndex.search with the retrieval service's class pooling and
 k = 10, as the service asks; with --refine-top > 0 also view refinement (drawn in-process), whose
 drawing cost does not depend on the turns. Wall time per search (the descriptor at every turn and
-the scan of every row at every turn), median over the sketches, after one warm-up round.
+the scan of every row at every turn) and this process's CPU time per search (steadier than wall time
+on a shared machine), medians over the sketches, after one warm-up round.
 """
 
 from __future__ import annotations
@@ -59,24 +60,27 @@ def measure(index, images, turn_sets, refinement: ViewRefinement) -> dict:
         for name, d in turn_sets.items()
     }
     times: dict[str, list[float]] = {name: [] for name in turn_sets}
+    cpu: dict[str, list[float]] = {name: [] for name in turn_sets}
     try:
         for round_ in range(2):
             for image in images if round_ else images[:1]:
                 for name, o in options.items():
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     index.search(image, o)
                     if round_:
                         times[name].append(time.perf_counter() - t0)
+                        cpu[name].append(time.process_time() - c0)
     finally:
         if drawer is not None:
             drawer.close()
-    base = float(np.median(next(iter(times.values()))))
+    base = float(np.median(next(iter(cpu.values()))))
     return {
         name: {
             "turns": len(turn_sets[name]),
             "median_ms": round(1e3 * float(np.median(t)), 1),
             "p90_ms": round(1e3 * float(np.percentile(t, 90)), 1),
-            "ratio_to_first": round(float(np.median(t)) / base, 2),
+            "cpu_median_ms": round(1e3 * float(np.median(cpu[name])), 1),
+            "cpu_ratio_to_first": round(float(np.median(cpu[name])) / base, 2),
         }
         for name, t in times.items()
     }
@@ -120,7 +124,8 @@ def main(argv=None) -> int:
         result,
         False,
         lambda r: "\n".join(
-            f"{n:10s} {v['turns']:3d} turns  {v['median_ms']:8.1f} ms median  x{v['ratio_to_first']}"
+            f"{n:10s} {v['turns']:3d} turns  {v['median_ms']:8.1f} ms median wall  {v['cpu_median_ms']:8.1f} ms CPU"
+            f"  x{v['cpu_ratio_to_first']} CPU"
             for n, v in r["searches"].items()
         ),
     )

@@ -63,5 +63,5 @@ def test_turn_cost_times_each_turn_set_on_the_same_sketches(built):
     assert [q.psb_class for q in spread_over_classes(queries, 3)] == ["Round", "Angular", "Round"]
     assert len(spread_over_classes(queries, 50)) == len(queries)
     out = measure(built, [q.image for q in queries[:3]], {"0": (0,), "every:90": (0, 90, 180, 270)}, ViewRefinement(0))
-    assert [v["turns"] for v in out.values()] == [1, 4] and out["0"]["ratio_to_first"] == 1.0
-    assert all(v["median_ms"] > 0 for v in out.values())
+    assert [v["turns"] for v in out.values()] == [1, 4] and out["0"]["cpu_ratio_to_first"] == 1.0
+    assert all(v["median_ms"] > 0 and v["cpu_median_ms"] > 0 for v in out.values())
