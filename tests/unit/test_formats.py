@@ -316,6 +316,15 @@ def test_pcd_fields_and_types_of_unequal_length_rejected():
         load_point_cloud(header + b"\0" * 12, fmt="pcd", name="scan.pcd")
 
 
+@pytest.mark.parametrize("count", [b"1 1 100000000", b"1 x 1"])
+def test_pcd_record_of_absurd_width_rejected_before_parsing(count):
+    """A COUNT of 10**8 would have pypcd4 name 10**8 record elements (minutes, gigabytes)."""
+    header = b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT " + count
+    header += b"\nWIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA binary\n"
+    with pytest.raises(InvalidInput, match="scan.pcd: bad PCD header"):
+        load_point_cloud(header + b"\0" * 12, fmt="pcd", name="scan.pcd")
+
+
 def test_pcd_garbage_rejected():
     with pytest.raises(InvalidInput, match="scan.pcd: not a PCD file"):
         load_point_cloud(b"\x00" * 100, fmt="pcd", name="scan.pcd")

@@ -21,6 +21,9 @@ from .registry import POINT_CLOUD, describe, register
 
 _HEADER_LINES = 64  # PCD v0.7 has 11 header lines; comments may add a few
 _LZF_MAX_RATIO = 88  # an LZF back-reference of 3 bytes copies at most 264 bytes
+# pypcd4 names every element of a field (a COUNT of 10**8 builds 10**8 names): a point record is
+# kept to what real PCD files hold (PCL's widest, a 308-bin FPFH/VFH histogram).
+_MAX_RECORD_ELEMENTS = 4096
 
 
 def _header(data: bytes, name: str) -> tuple[MetaData, int]:
@@ -36,6 +39,7 @@ def _header(data: bytes, name: str) -> tuple[MetaData, int]:
         if line and not line.startswith("#"):
             key, *values = line.split()
             entries[key.upper()] = values
+    _check_record_size(entries, name)
     try:
         meta = MetaData.parse_header([" ".join([k, *v]) for k, v in _with_defaults(entries).items()])
         meta.build_dtype()
@@ -45,6 +49,15 @@ def _header(data: bytes, name: str) -> tuple[MetaData, int]:
     except (ValueError, TypeError, KeyError, IndexError) as exc:  # FIELDS, SIZE, TYPE, COUNT of unequal length
         raise InvalidInput(name, f"bad PCD header ({describe(exc)})") from exc
     return meta, pos
+
+
+def _check_record_size(entries: dict[str, list[str]], name: str) -> None:
+    counts = entries.get("COUNT", [])
+    if not all(c.isdigit() for c in counts):
+        raise InvalidInput(name, f"bad PCD header (COUNT {' '.join(counts)} is not a list of counts)")
+    elements = sum(int(c) for c in counts) if counts else len(entries.get("FIELDS", []))
+    if elements > _MAX_RECORD_ELEMENTS:
+        raise InvalidInput(name, f"bad PCD header ({elements} values per point, at most {_MAX_RECORD_ELEMENTS})")
 
 
 def _with_defaults(entries: dict[str, list[str]]) -> dict[str, list[str]]:
