@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml constraints.txt scripts/setup_system.sh
 	scripts/setup_system.sh
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -c constraints.txt -e '.[dev,qt,learn]'
+	$(BIN)/pip install -q -c constraints.txt -e '.[dev,qt,learn,milvus]'
 	touch $(STAMP)
 
 demo: setup

@@ -34,6 +34,11 @@ RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml
 # PyTorch for the default descriptor (galif-cnn: index build and search), the CPU build: PyPI's
 # default wheel is a CUDA build of several GB.
 RUN pip install -c constraints.txt --index-url https://download.pytorch.org/whl/cpu torch
+# The milvus index backend's client and Milvus Lite (pyproject.toml's milvus extra).
+RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['optional-dependencies']['milvus']))" \
+        > /tmp/milvus.txt \
+    && pip install -c constraints.txt -r /tmp/milvus.txt \
+    && rm /tmp/milvus.txt
 
 # The project itself (its dependencies are the layer above). The checks after it fail the build,
 # not the first request: the console script and its plugins load, and a box renders through EGL

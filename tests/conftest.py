@@ -49,3 +49,12 @@ def box():
     import trimesh
 
     return trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+
+
+@pytest.fixture(scope="session")
+def milvus_server():
+    """A real Milvus server process on a free loopback port (tests/milvus_server.py)."""
+    from tests.milvus_server import MilvusServer
+
+    with MilvusServer() as server:
+        yield server

@@ -156,7 +156,7 @@ def build_index(
     rendered = time.perf_counter() - start
 
     desc = make_descriptor(descriptor, **desc_kw)
-    backend_obj = make_backend(backend or cfg.backend, desc.dim)
+    backend_obj = make_backend(backend or cfg.backend, desc.dim, cfg)
     start = time.perf_counter()
     metas = [ModelDrawings(e.id, e.category, str(e.path), (), drawing.directions) for e in entries]
     index = fit_and_index(desc, backend_obj, metas, per_model, view_set, drawing.camera_params)

@@ -1,11 +1,12 @@
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from services.core.config import ServiceConfig
 from services.core.defaults import LINE_MODE, METRICS_PORTS, PORTS, VIEW_SET, local_address
 
+from .backend_config import FaissConfig, MilvusConfig
 from .class_pooling import ClassPooling
 from .query_turns import QueryTurns
 from .view_refinement import ViewRefinement
@@ -19,7 +20,9 @@ class RetrievalConfig(ServiceConfig):
     # Entry point in cloudsketch.descriptors (the index build's default). galif-cnn: galif-bof and a
     # small CNN trained at build time, their cosines summed; "galif-bof" is the paper's (OpenSSE's).
     descriptor: str = "galif-cnn"
-    backend: str = "faiss-flat"  # entry point in cloudsketch.index_backends
+    # Entry point in cloudsketch.index_backends (the index build's): faiss-flat (exact, in this
+    # process), faiss-hnsw or faiss-ivfpq (approximate, [faiss]), milvus (shared by every replica, [milvus]).
+    backend: str = "faiss-flat"
     # OpenSSE's 102 plus two rings near the poles (services.core.views.polar_142); "opensse-102" is
     # the paper's set, the baseline measured beside it in BENCHMARKS.md.
     view_set: str = VIEW_SET
@@ -43,6 +46,8 @@ class RetrievalConfig(ServiceConfig):
     # FAISS threads per search: gRPC already serves queries in parallel, and small searches
     # gain nothing from OpenMP while oversubscribed cores lose a lot.
     search_threads: int = 1
+    faiss: FaissConfig = field(default_factory=FaissConfig)  # [faiss]
+    milvus: MilvusConfig = field(default_factory=MilvusConfig)  # [milvus]
 
     def __post_init__(self):
         super().__post_init__()

@@ -7,54 +7,48 @@ from pathlib import Path
 import faiss
 import numpy as np
 
-from .backend import IndexBackend
+from .backend import IndexBackend, StoredModel, checked_k, checked_matrix, empty_result
 
 
 class FaissFlat(IndexBackend):
     name = "faiss-flat"
 
-    def __init__(self, dim: int):
-        super().__init__(dim)
+    def __init__(self, dim: int, config=None):
+        super().__init__(dim, config)
         self.validate()
         self._index = faiss.IndexFlatIP(self.dim)
 
     def validate(self) -> None:
         if self.dim < 1:
-            raise ValueError(f"faiss-flat: dimension must be >= 1, got {self.dim}")
+            raise ValueError(f"{self.name}: dimension must be >= 1, got {self.dim}")
 
     @property
     def ntotal(self) -> int:
         return int(self._index.ntotal)
 
-    def add(self, vectors: np.ndarray) -> None:
-        self._index.add(self._matrix(vectors, "vectors"))
+    def add(self, vectors: np.ndarray, model: StoredModel | None = None) -> None:
+        self._index.add(checked_matrix(vectors, self.dim, "vectors", self.name))
 
     def search(self, queries: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-        if int(k) < 1:
-            raise ValueError(f"faiss-flat: k must be >= 1, got {k}")
-        q = self._matrix(queries, "queries")
+        k = checked_k(k, self.name)
+        q = checked_matrix(queries, self.dim, "queries", self.name)
         if self.ntotal == 0:
-            return (np.full((len(q), k), -np.inf, dtype=np.float32), np.full((len(q), k), -1, dtype=np.int64))
-        scores, ids = self._index.search(q, int(k))
+            return empty_result(len(q), k)
+        scores, ids = self._index.search(q, k)
         return scores, ids
 
     def save(self, path: Path) -> None:
         faiss.write_index(self._index, str(path))
 
     def load(self, path: Path) -> None:
-        index = faiss.read_index(str(path))
-        if index.d != self.dim:
-            raise ValueError(f"faiss-flat: {path} holds {index.d}-d vectors, expected {self.dim}")
-        if index.metric_type != faiss.METRIC_INNER_PRODUCT:
-            raise ValueError(f"faiss-flat: {path} is not an inner-product index")
-        self._index = index
+        self._index = read_inner_product_index(path, self.dim, self.name)
 
-    def _matrix(self, vectors: np.ndarray, what: str) -> np.ndarray:
-        v = np.asarray(vectors)
-        if v.ndim == 1:
-            v = v[None, :]
-        if v.ndim != 2 or v.shape[1] != self.dim:
-            raise ValueError(f"faiss-flat: {what} must be (N, {self.dim}), got shape {np.shape(vectors)}")
-        if not np.isfinite(v).all():
-            raise ValueError(f"faiss-flat: {what} contain NaN or infinite values")
-        return np.ascontiguousarray(v, dtype=np.float32)
+
+def read_inner_product_index(path: Path, dim: int, backend: str):
+    """A FAISS index file, refused unless it holds dim-dimensional vectors searched by inner product."""
+    index = faiss.read_index(str(path))
+    if index.d != dim:
+        raise ValueError(f"{backend}: {path} holds {index.d}-d vectors, expected {dim}")
+    if index.metric_type != faiss.METRIC_INNER_PRODUCT:
+        raise ValueError(f"{backend}: {path} is not an inner-product index")
+    return index

@@ -8,6 +8,7 @@ server threads may share it.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 from collections.abc import Sequence
@@ -19,7 +20,7 @@ import numpy as np
 from services.core.camera import DEFAULT_DISTANCE, Camera
 
 from . import persistence, ranking, view_refinement
-from .backend import IndexBackend
+from .backend import IndexBackend, StoredModel
 from .class_pooling import ClassPooling
 from .descriptor import Descriptor
 from .query_turns import QueryTurns
@@ -126,28 +127,28 @@ class SketchIndex:
 
     @property
     def models(self) -> list[CatalogEntry]:
-        with self._lock:
+        with self._current():
             return list(self._models)
 
     @property
     def categories(self) -> list[str]:
-        with self._lock:
+        with self._current():
             return sorted(self._categories)
 
     @property
     def views(self) -> np.ndarray:
         """A copy of the view rows (VIEW_DTYPE), row r being the backend's r-th vector."""
-        with self._lock:
+        with self._current():
             return self._views.copy()
 
     def model(self, model_id: str) -> CatalogEntry:
-        with self._lock:
+        with self._current():
             if model_id not in self._by_id:
                 raise KeyError(f"no model {model_id!r} in the index")
             return self._models[self._by_id[model_id]]
 
     def info(self) -> dict:
-        with self._lock:
+        with self._current():
             return {
                 "descriptor": self.descriptor.name,
                 "backend": self.backend.name,
@@ -197,14 +198,24 @@ class SketchIndex:
                 f"model {model_id!r}: vectors must be ({len(dirs)}, {self.backend.dim}) "
                 f"for {len(dirs)} directions, got {vectors.shape}"
             )
-        with self._lock:
+        with self._current():
             self._check_new(model_id, category)
             entry = CatalogEntry(
                 str(model_id), str(category), str(source), None if faces is None else int(faces), len(dirs)
             )
-            self.backend.add(vectors)
+            self.backend.add(vectors, StoredModel(entry, dirs))
             self._append(entry, dirs)
         return entry
+
+    @contextlib.contextmanager
+    def _current(self):
+        """The lock, with the catalogue first brought up to date with the models other processes
+        added to a shared backend (services.retrieval.backend): every replica then knows every view
+        the backend may find."""
+        with self._lock:
+            for m in self.backend.added_elsewhere():
+                self._append(m.entry, m.directions)
+            yield
 
     def _check_new(self, model_id: str, category: str) -> None:
         if not isinstance(model_id, str) or not model_id:
@@ -260,7 +271,7 @@ class SketchIndex:
 
     def _ranked(self, vectors: np.ndarray, turns: QueryTurns, k: int, options: SearchOptions) -> list[Hit]:
         per_model = options.views_per_model
-        with self._lock:
+        with self._current():
             total = self.backend.ntotal
             if total == 0:
                 return []
@@ -307,7 +318,7 @@ class SketchIndex:
         order (no turns' penalties, no calibration, no pooling): what category calibration ranks
         under every calibration it tries, from one pass over the index."""
         q = np.asarray(vectors, dtype=np.float32).reshape(-1, self.descriptor.dim)
-        with self._lock:
+        with self._current():
             if self.backend.ntotal == 0:
                 return np.full((len(q), len(self._models)), -np.inf)
             scores, rows = self.backend.search(q, self.backend.ntotal)
@@ -331,7 +342,7 @@ class SketchIndex:
         """Replace the category turns and offsets (saved with the index); every category must be in
         the index. Nothing changes when either is refused."""
         checked = QueryTurns((0,), 0.0, tuple(dict(turns).items()), tuple(dict(offsets or {}).items()))
-        with self._lock:
+        with self._current():
             unknown = sorted((set(dict(checked.by_category)) | set(dict(checked.offsets))) - set(self._categories))
             if unknown:
                 raise ValueError(f"category turns name categories the index does not hold: {', '.join(unknown)}")
@@ -347,7 +358,7 @@ class SketchIndex:
         return sorted(self._categories, key=self._categories.get)
 
     def _check_category(self, category: str | None) -> None:
-        with self._lock:
+        with self._current():
             self._category_filter(category)
 
     def _category_filter(self, category: str | None) -> np.ndarray | None:

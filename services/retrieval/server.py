@@ -22,6 +22,7 @@ from services.core.model_store import ModelStore, parse_model_id
 from services.core.server import ServiceBinding
 
 from . import view_refinement
+from .backend import make_backend
 from .config import RetrievalConfig
 from .index import SearchOptions, SketchIndex
 from .records import Hit
@@ -188,7 +189,7 @@ class RetrievalService:
             )
         self.config = config
         faiss.omp_set_num_threads(max(1, config.search_threads))
-        index = SketchIndex.load(config.index_dir)
+        index = SketchIndex.load(config.index_dir, backend_factory=lambda name, dim: make_backend(name, dim, config))
         store = ModelStore(config.model_dir, limits=config.limits) if config.model_dir else None
         self.servicer = RetrievalServicer(config, index, store)
         self.metrics = ServiceMetrics()  # the index as it is now (AddModels grows it)

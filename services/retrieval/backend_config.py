@@ -1,0 +1,82 @@
+"""The index backends' own config sections: [faiss] for the approximate FAISS backends, [milvus] for
+the Milvus one (CLOUDSKETCH_FAISS_*, CLOUDSKETCH_MILVUS_*). Build-time parameters are fixed when the
+index is built (saved with it); search-time ones apply whenever an index is opened."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+STORAGES = ("flat", "fp16", "sq8")  # how faiss-hnsw keeps each vector: float32, float16 or 8 bits a dimension
+REFINES = ("none", "fp16", "sq8", "flat")  # what faiss-ivfpq re-scores its candidates with
+
+
+@dataclass(frozen=True)
+class FaissConfig:
+    # faiss-hnsw: graph degree and build-time beam (build), search beam (search); each vector kept
+    # as `hnsw_storage`. sq8 takes a quarter of float32's memory.
+    hnsw_m: int = 16
+    hnsw_ef_construction: int = 64
+    hnsw_ef_search: int = 128
+    hnsw_storage: str = "sq8"
+    # faiss-ivfpq: ivf_nlist lists (0: 4 sqrt(N) of the vectors it is trained on), ivf_nprobe of
+    # them searched; pq_m sub-quantisers of 8 bits (0: one per 8 dimensions, a divisor of the
+    # dimension); the candidates, refine_factor x k, re-scored with vectors kept as `refine`.
+    ivf_nlist: int = 0
+    ivf_nprobe: int = 32
+    pq_m: int = 0
+    refine: str = "sq8"
+    refine_factor: int = 4
+    # Trained encodings learn from the first train_size vectors added (or all, at the first search or save).
+    train_size: int = 200_000
+
+    def __post_init__(self):
+        for name in ("hnsw_m", "hnsw_ef_construction", "hnsw_ef_search", "ivf_nprobe", "refine_factor", "train_size"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"[faiss] {name} must be >= 1, got {getattr(self, name)!r}")
+        for name in ("ivf_nlist", "pq_m"):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f"[faiss] {name} must be >= 0 (0: automatic), got {getattr(self, name)!r}")
+        if self.hnsw_storage not in STORAGES:
+            raise ValueError(f"[faiss] hnsw_storage must be one of {', '.join(STORAGES)}, got {self.hnsw_storage!r}")
+        if self.refine not in REFINES:
+            raise ValueError(f"[faiss] refine must be one of {', '.join(REFINES)}, got {self.refine!r}")
+
+
+@dataclass(frozen=True)
+class MilvusConfig:
+    # Where the collection is: a server ("http://milvus:19530"), or a Milvus Lite data directory
+    # ("/data/views.db"); empty: the URI the index was built with, else a Milvus Lite directory
+    # under $XDG_DATA_HOME/cloudsketch/milvus (nothing to start; one process at a time).
+    uri: str = ""
+    # Credentials ("user:password" or an API key), inline or read from a file (a Kubernetes Secret).
+    token: str = ""
+    token_file: Path | None = None
+    db_name: str = ""
+    # The collection of the views; empty: a new one per built index, named in the index.
+    collection: str = ""
+    # Milvus' own index over the vectors, built with the collection: HNSW, IVF_FLAT, IVF_SQ8,
+    # IVF_PQ (server), FLAT or AUTOINDEX; its build parameters and search parameters.
+    index_type: str = "HNSW"
+    hnsw_m: int = 16
+    ef_construction: int = 64
+    ef: int = 128
+    nlist: int = 1024
+    nprobe: int = 32
+    pq_m: int = 0  # IVF_PQ's sub-quantisers (0: one per 8 dimensions)
+    timeout_s: float = 30.0  # for each call to Milvus
+
+    def __post_init__(self):
+        for name in ("hnsw_m", "ef_construction", "ef", "nlist", "nprobe"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"[milvus] {name} must be >= 1, got {getattr(self, name)!r}")
+        if self.timeout_s <= 0:
+            raise ValueError(f"[milvus] timeout_s must be > 0, got {self.timeout_s!r}")
+
+    def credentials(self) -> str:
+        if self.token_file is not None:
+            try:
+                return Path(self.token_file).read_text().strip()
+            except OSError as exc:
+                raise ValueError(f"[milvus] token_file {self.token_file}: {exc}") from None
+        return self.token
