@@ -40,9 +40,8 @@ def copy_index(source: Path, out: Path, config: RetrievalConfig) -> Path:
     built = SketchIndex.load(source)
     vectors = built.backend._index.reconstruct_n(0, built.backend.ntotal)  # faiss-flat's own vectors
     views = built.views
-    index = SketchIndex.create(
-        built.descriptor, make_backend(config.backend, built.descriptor.dim, config), built.view_set, built.camera_params
-    )
+    backend = make_backend(config.backend, built.descriptor.dim, config)
+    index = SketchIndex.create(built.descriptor, backend, built.view_set, built.camera_params)
     for pos, m in enumerate(built.models):
         rows = views["model"] == pos
         index.add_encoded(m.model_id, m.category, m.source, vectors[rows], views["direction"][rows], m.faces)

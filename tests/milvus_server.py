@@ -42,8 +42,18 @@ class MilvusServer:
         for _ in range(3):
             log = open(self.dir / "server.log", "ab")  # noqa: SIM115 - the process writes it while it runs
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "milvus_lite", "server", "--data-dir", str(self.dir / "data"), "--host",
-                 "127.0.0.1", "--port", str(self.port)],
+                [
+                    sys.executable,
+                    "-m",
+                    "milvus_lite",
+                    "server",
+                    "--data-dir",
+                    str(self.dir / "data"),
+                    "--host",
+                    "127.0.0.1",
+                    "--port",
+                    str(self.port),
+                ],
                 stdout=log,
                 stderr=subprocess.STDOUT,
             )

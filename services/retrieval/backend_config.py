@@ -80,3 +80,12 @@ class MilvusConfig:
             except OSError as exc:
                 raise ValueError(f"[milvus] token_file {self.token_file}: {exc}") from None
         return self.token
+
+
+def pq_sub_quantisers(dim: int, configured: int = 0) -> int:
+    """Product quantisation's sub-quantisers for dim: the configured number, else the divisor of dim
+    nearest dim / 8 (8 dimensions each: a byte per 8 float32 of them)."""
+    m = int(configured) or min((d for d in range(1, dim + 1) if dim % d == 0), key=lambda d: (abs(d - dim / 8), d))
+    if dim % m:
+        raise ValueError(f"pq_m = {m} does not divide the dimension {dim}")
+    return m

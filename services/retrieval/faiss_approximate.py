@@ -18,7 +18,7 @@ import faiss
 import numpy as np
 
 from .backend import IndexBackend, StoredModel, checked_k, checked_matrix, empty_result
-from .backend_config import FaissConfig
+from .backend_config import FaissConfig, pq_sub_quantisers
 from .faiss_backend import read_inner_product_index
 
 MIN_TRAIN = 2  # a quantiser with two centroids needs two vectors
@@ -123,9 +123,7 @@ class FaissIvfPq(FaissApproximate):
     def factory(self, n_train: int) -> str:
         s = self.settings
         nlist = s.ivf_nlist or max(1, min(int(4 * math.sqrt(n_train)), n_train // 39))
-        m = s.pq_m or _divisor_near(self.dim, self.dim / 8)
-        if self.dim % m:
-            raise ValueError(f"{self.name}: [faiss] pq_m = {m} does not divide the dimension {self.dim}")
+        m = pq_sub_quantisers(self.dim, s.pq_m)
         # 8-bit sub-quantisers (256 centroids each) once there are 256 vectors to train them on.
         nbits = max(1, min(8, int(math.log2(n_train))))
         refine = {"none": "", "sq8": ",Refine(SQ8)", "fp16": ",Refine(SQfp16)", "flat": ",RFlat"}[s.refine]
@@ -135,10 +133,6 @@ class FaissIvfPq(FaissApproximate):
         faiss.extract_index_ivf(index).nprobe = self.settings.ivf_nprobe
         if isinstance(index, faiss.IndexRefine):
             index.k_factor = self.settings.refine_factor
-
-
-def _divisor_near(n: int, target: float) -> int:
-    return min((d for d in range(1, n + 1) if n % d == 0), key=lambda d: (abs(d - target), d))
 
 
 def _exact(data: np.ndarray | None, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:

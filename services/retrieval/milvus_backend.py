@@ -31,7 +31,7 @@ import numpy as np
 from services.core.errors import Unavailable
 
 from .backend import IndexBackend, StoredModel, checked_k, checked_matrix, empty_result
-from .backend_config import MilvusConfig
+from .backend_config import MilvusConfig, pq_sub_quantisers
 from .records import CatalogEntry
 
 MAX_TOPK = 16384  # a Milvus search returns at most this many rows (and a query as many)
@@ -123,8 +123,7 @@ class MilvusBackend(IndexBackend):
         if kind in ("IVF_FLAT", "IVF_SQ8"):
             return {"nlist": s.nlist}
         if kind == "IVF_PQ":
-            m = s.pq_m or max((d for d in range(1, self.dim + 1) if self.dim % d == 0 and d <= self.dim // 8), default=1)
-            return {"nlist": s.nlist, "m": m, "nbits": 8}
+            return {"nlist": s.nlist, "m": pq_sub_quantisers(self.dim, s.pq_m), "nbits": 8}
         return {}
 
     def _search_params(self, k: int) -> dict:
@@ -150,7 +149,9 @@ class MilvusBackend(IndexBackend):
             raise ValueError(f"{self.name}: add() needs the model the vectors belong to (a shared catalogue)")
         e, dirs = model.entry, np.asarray(model.directions, dtype=np.float32)
         if len(dirs) != len(v) or len(v) > MAX_VIEWS:
-            raise ValueError(f"{self.name}: {e.model_id}: {len(v)} vectors for {len(dirs)} directions (at most {MAX_VIEWS})")
+            raise ValueError(
+                f"{self.name}: {e.model_id}: {len(v)} vectors for {len(dirs)} directions (at most {MAX_VIEWS})"
+            )
         if e.model_id in self._models:
             raise ValueError(f"{self.name}: {e.model_id!r} is already in collection {self.collection!r}")
         keys = [view_key(e.model_id, i) for i in range(len(v))]
