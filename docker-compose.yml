@@ -8,6 +8,8 @@
 #                   the network only; logs are JSON lines (the image's CLOUDSKETCH_LOG_FORMAT)
 #   redis           the session store (AOF on)
 #   index           one-shot: builds the sketch index from the model store when there is none
+#   milvus          Milvus standalone, for the milvus index backend only (`--profile milvus`):
+#                   INDEX_BACKEND=milvus docker compose --profile milvus up --build
 #   credentials     one-shot: the auth secret and the TLS CA and certificate, made once in a volume
 #
 # Every gRPC port speaks TLS with the credentials volume's certificate, render, retrieval and
@@ -35,6 +37,13 @@ x-credentials: &credentials
 x-internal-credentials: &internal-credentials
   <<: *credentials
   CLOUDSKETCH_TLS_REQUIRE_CLIENT_CERT: "true"  # only the stack's own certificate gets in
+
+x-index-backend: &index-backend
+  # faiss-flat (the default) keeps the vectors in the index volume; milvus keeps them, and the
+  # catalogue, in the milvus service, which every retrieval replica then shares. A server with
+  # authentication also needs CLOUDSKETCH_MILVUS_TOKEN_FILE (a file holding "user:password").
+  CLOUDSKETCH_RETRIEVAL_BACKEND: ${INDEX_BACKEND:-faiss-flat}
+  CLOUDSKETCH_MILVUS_URI: http://milvus:19530
 
 x-grpc-health: &grpc-health
   interval: 10s
@@ -75,13 +84,39 @@ services:
       # A directory inside the volume, not its mount point: the index is written to a sibling
       # temporary directory and renamed into place, which needs both on the same filesystem.
       CLOUDSKETCH_RETRIEVAL_INDEX_DIR: /data/index/current
+      <<: *index-backend
       CLOUDSKETCH_RENDER_PLATFORM: egl
       SEED_DEMO_MODELS: "1"  # an empty model store gets the demo's parametric models
     volumes:
       - models:/data/models
       - index:/data/index
+    depends_on:
+      milvus:
+        condition: service_healthy
+        required: false  # only with --profile milvus
     healthcheck:
       disable: true
+
+  milvus:
+    # Milvus standalone with its embedded etcd and local storage, for the milvus backend.
+    image: milvusdb/milvus:v2.5.2
+    profiles: ["milvus"]
+    command: ["milvus", "run", "standalone"]
+    security_opt: ["seccomp:unconfined"]
+    environment:
+      ETCD_USE_EMBED: "true"
+      ETCD_DATA_DIR: /var/lib/milvus/etcd
+      COMMON_STORAGETYPE: local
+      DEPLOY_MODE: STANDALONE
+    volumes:
+      - milvus-data:/var/lib/milvus
+    healthcheck:
+      test: ["CMD", "curl", "-f", "http://localhost:9091/healthz"]
+      interval: 30s
+      timeout: 20s
+      retries: 3
+      start_period: 90s
+    restart: unless-stopped
 
   render:
     <<: *cloudsketch
@@ -113,7 +148,7 @@ services:
     command: ["serve", "retrieval"]
     expose: ["9452"]  # /metrics, for a Prometheus inside the network
     environment:
-      <<: *internal-credentials
+      <<: [*internal-credentials, *index-backend]
       CLOUDSKETCH_RETRIEVAL_HOST: 0.0.0.0
       CLOUDSKETCH_RETRIEVAL_PORT: "50052"
       # AddModels writes new models to the store and saves the index: both read-write here.
@@ -131,6 +166,9 @@ services:
         condition: service_completed_successfully
       render:
         condition: service_healthy
+      milvus:
+        condition: service_healthy
+        required: false  # only with --profile milvus
     healthcheck:
       <<: *grpc-health
       start_period: 60s  # loads the index first
@@ -195,3 +233,4 @@ volumes:
   index:     # the sketch index, in index/current
   redis-data:
   credentials:  # auth-secret, tls/{ca.pem,tls.pem,tls.key} (the credentials job's)
+  milvus-data:  # the milvus service's collections (the milvus backend's vectors and catalogue)

@@ -47,6 +47,7 @@ SECTIONS = {
     "index": ("retrieval", "render"),
 }
 ONE_SHOT = {"index"}
+MILVUS = "milvus"  # Milvus standalone, for the milvus index backend (a compose profile)
 CREDENTIALS = "credentials"  # the compose job that makes the auth secret and TLS files (Kubernetes: a Secret)
 CREDENTIALS_MOUNT = PurePosixPath("/data/credentials")
 INTERNAL = ("render", "retrieval", "align")  # they require client certificates (mTLS)
@@ -72,10 +73,12 @@ def services(compose) -> dict:
 
 
 def environment(svc: dict) -> dict[str, str]:
+    """A service's variables as compose passes them with no host variables set: ${NAME:-default}
+    is its default."""
     env = svc.get("environment") or {}
     if isinstance(env, list):
         env = dict(item.split("=", 1) for item in env)
-    return {k: "" if v is None else str(v) for k, v in env.items()}
+    return {k: "" if v is None else re.sub(r"\$\{\w+:-([^}]*)\}", r"\1", str(v)) for k, v in env.items()}
 
 
 def config_class(section: str):
@@ -181,7 +184,8 @@ def dockerfile_instructions() -> list[tuple[str, str]]:
 # --- the compose file -----------------------------------------------------------------------------
 def test_every_service_is_there(services):
     assert set(GRPC_SERVICES) | {"redis"} <= set(services)
-    assert set(services) <= set(GRPC_SERVICES) | {"redis", CREDENTIALS} | ONE_SHOT, "a service this test does not know"
+    known = set(GRPC_SERVICES) | {"redis", CREDENTIALS, MILVUS} | ONE_SHOT
+    assert set(services) <= known, "a service this test does not know"
 
 
 @pytest.mark.parametrize("name", GRPC_SERVICES)

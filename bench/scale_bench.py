@@ -1,0 +1,253 @@
+"""Index backends at scale: recall@10 of models against exact search, search latency, build time and
+memory, on databases of 100k and 1M views grown from a real index.
+
+    python -m bench.scale_bench --index DIR [--sizes 100000 1000000] [--backends NAME ...]
+                                [--queries 200] [--work DIR] [--json FILE] [--out BENCHMARKS.md]
+
+The database: the real descriptor vectors of the index in DIR (a faiss-flat index, e.g. the 300 PSB
+meshes), then perturbed copies of its models until the size is reached: each copy is a model of its
+own whose every view vector has Gaussian noise of COPY_NOISE times its norm added (renormalised; a
+cosine of about 0.9 to the original). The queries: Quick, Draw! doodles of the index's classes,
+described by the index's own descriptor. Ground truth: each query's 10 best models by exact cosine.
+
+Each backend ([faiss] and [milvus] config sections, CLOUDSKETCH_CONFIG) is built, model by model as
+the index build and AddModels add them, in a process of its own; measured there: build time (until
+it can search), resident memory it added (per million views), and for each query, one at a time on
+one thread, the search the index makes for 10 models (services.retrieval.index: 256 rows, widened
+until 10 models are whole) and the recall@10 of its models.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import dataclasses
+import json
+import multiprocessing
+import os
+import resource
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .report import machine, save_results, write_section
+
+COPY_NOISE = 0.5
+K_MODELS = 10
+FIRST_ROWS = 256  # what SketchIndex.search asks a backend for first (k = 10)
+BACKENDS = ("faiss-flat", "faiss-hnsw", "faiss-ivfpq", "milvus")
+CHUNK_MODELS = 256
+
+
+def _rss() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+# --- the database ---------------------------------------------------------------------------------
+def base_vectors(index_dir: Path) -> tuple[np.ndarray, np.ndarray, object]:
+    """The index's vectors (its faiss-flat rows), each row's model position, and the index."""
+    from services.retrieval.index import SketchIndex
+
+    index = SketchIndex.load(index_dir)
+    if index.backend.name != "faiss-flat":
+        raise ValueError(f"{index_dir}: the bench grows a faiss-flat index, this one is {index.backend.name}")
+    vectors = index.backend._index.reconstruct_n(0, index.backend.ntotal)
+    return vectors, index.views["model"].astype(np.int64), index
+
+
+def write_database(vectors: np.ndarray, owners: np.ndarray, size: int, path: Path) -> np.ndarray:
+    """size views (whole models) into the float32 file `path`; -> each row's model number."""
+    per_model = [np.flatnonzero(owners == m) for m in range(int(owners.max()) + 1)]
+    rows_of_model, written, copy = [], 0, 0
+    with open(path, "wb") as f:
+        while written < size:
+            rng = np.random.default_rng(copy)
+            for rows in per_model:
+                v = vectors[rows]
+                if copy:
+                    noise = rng.normal(size=v.shape).astype(np.float32) / np.sqrt(v.shape[1])
+                    v = v + COPY_NOISE * np.linalg.norm(v, axis=1, keepdims=True) * noise
+                    v /= np.linalg.norm(v, axis=1, keepdims=True)
+                f.write(np.ascontiguousarray(v, dtype=np.float32).tobytes())
+                rows_of_model.append(len(rows))
+                written += len(rows)
+                if written >= size:
+                    break
+            copy += 1
+    return np.repeat(np.arange(len(rows_of_model)), rows_of_model)
+
+
+def read_models(path: Path, dim: int, owners: np.ndarray, first: int, count: int) -> list[tuple[int, np.ndarray]]:
+    """Models first..first+count-1 of the database file: (model number, its vectors)."""
+    starts = np.searchsorted(owners, np.arange(first, first + count + 1))
+    rows = int(starts[-1] - starts[0])
+    block = np.fromfile(path, dtype=np.float32, count=rows * dim, offset=int(starts[0]) * dim * 4).reshape(-1, dim)
+    return [(first + i, block[starts[i] - starts[0] : starts[i + 1] - starts[0]]) for i in range(count)]
+
+
+def exact_models(path: Path, dim: int, owners: np.ndarray, queries: np.ndarray) -> np.ndarray:
+    """(Q, K_MODELS): each query's best models by their best view's exact cosine."""
+    n_models = int(owners.max()) + 1
+    best = np.full((len(queries), n_models), -np.inf, dtype=np.float32)
+    for first in range(0, n_models, CHUNK_MODELS):
+        models = read_models(path, dim, owners, first, min(CHUNK_MODELS, n_models - first))
+        for m, v in models:
+            best[:, m] = (queries @ v.T).max(axis=1)
+    return np.argsort(-best, axis=1, kind="stable")[:, :K_MODELS]
+
+
+# --- one backend, in a process of its own ----------------------------------------------------------
+def _top_models(rows: np.ndarray, owners: np.ndarray) -> list[int]:
+    found = owners[rows[rows >= 0]]
+    _, first = np.unique(found, return_index=True)
+    return [int(found[i]) for i in sorted(first)][:K_MODELS]
+
+
+def run_backend(name: str, path: str, dim: int, owners: np.ndarray, queries: np.ndarray, truth: np.ndarray, work: str):
+    import faiss
+
+    from services.retrieval.backend import StoredModel, make_backend
+    from services.retrieval.records import CatalogEntry
+    from services.retrieval.server import load_config
+
+    config = load_config()
+    if name == "milvus" and not config.milvus.uri:  # embedded Milvus Lite, in this process
+        config = dataclasses.replace(config, milvus=dataclasses.replace(config.milvus, uri=f"{work}/lite.db"))
+    n_models, total = int(owners.max()) + 1, len(owners)
+    rss0 = _rss()
+    start = time.perf_counter()
+    backend = make_backend(name, dim, config)
+    for first in range(0, n_models, CHUNK_MODELS):
+        for m, v in read_models(Path(path), dim, owners, first, min(CHUNK_MODELS, n_models - first)):
+            entry = CatalogEntry(f"C{m % 300}/m{m}", f"C{m % 300}", f"m{m}.off", None, len(v))
+            backend.add(v, StoredModel(entry, np.tile([[0.0, 0.0, 1.0]], (len(v), 1))))
+    backend.search(queries[:1], 1)  # a trained backend trains on what it holds before its first search
+    build_s = time.perf_counter() - start
+    memory = _rss() - rss0
+    faiss.omp_set_num_threads(1)  # as the retrieval service searches (search_threads = 1)
+    latencies, recalls = [], []
+    for warm in queries[:5]:
+        backend.search(warm[None], FIRST_ROWS)
+    for q, want in zip(queries, truth, strict=True):
+        t0 = time.perf_counter()
+        wanted = FIRST_ROWS
+        while True:  # as SketchIndex.search widens until it has 10 whole models
+            _, rows = backend.search(q[None], wanted)
+            models = _top_models(rows[0], owners)
+            if len(models) >= K_MODELS or wanted >= total:
+                break
+            wanted = min(total, wanted * 4)
+        latencies.append(time.perf_counter() - t0)
+        recalls.append(len(set(models) & set(want.tolist())) / K_MODELS)
+    settings = {"faiss": dataclasses.asdict(config.faiss), "milvus": dataclasses.asdict(config.milvus)}
+    settings["milvus"].update(token="", token_file=None)  # never a credential in a result file
+    return {
+        "backend": name,
+        "views": total,
+        "models": n_models,
+        "recall_at_10": float(np.mean(recalls)),
+        "p50_ms": 1000 * float(np.percentile(latencies, 50)),
+        "p99_ms": 1000 * float(np.percentile(latencies, 99)),
+        "build_s": build_s,
+        "memory_mb": memory / 2**20,
+        "memory_gb_per_million_views": memory / 2**30 * 1e6 / total,
+        "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+        "settings": {} if name == "faiss-flat" else settings[name.split("-")[0]],
+    }
+
+
+# --- the whole bench -------------------------------------------------------------------------------
+def query_vectors(index, count: int, seed: int = 0) -> np.ndarray:
+    from bench.queries import quickdraw_queries
+
+    queries = [q for q in quickdraw_queries() if q.psb_class in set(index.categories)]
+    pick = np.random.default_rng(seed).choice(len(queries), min(count, len(queries)), replace=False)
+    return np.stack([index.descriptor.compute(queries[i].image) for i in sorted(pick)]).astype(np.float32)
+
+
+def run(index_dir: Path, sizes, backends, n_queries: int, work: Path) -> dict:
+    vectors, owners0, index = base_vectors(index_dir)
+    queries = query_vectors(index, n_queries)
+    dim = vectors.shape[1]
+    work.mkdir(parents=True, exist_ok=True)
+    result = {
+        "machine": machine(),
+        "index": str(index_dir),
+        "base": {
+            "models": index.model_count,
+            "views": index.view_count,
+            "dim": dim,
+            "descriptor": index.descriptor.name,
+        },
+        "queries": len(queries),
+        "copy_noise": COPY_NOISE,
+        "date": time.strftime("%Y-%m-%d"),
+        "runs": [],
+    }
+    for size in sizes:
+        path = work / f"views-{size}.f32"
+        owners = write_database(vectors, owners0, size, path)
+        truth = exact_models(path, dim, owners, queries)
+        for name in backends:
+            lite = work / f"lite-{size}"
+            shutil.rmtree(lite, ignore_errors=True)
+            lite.mkdir()
+            ctx = multiprocessing.get_context("spawn")
+            with concurrent.futures.ProcessPoolExecutor(1, mp_context=ctx) as pool:
+                row = pool.submit(run_backend, name, str(path), dim, owners, queries, truth, str(lite)).result()
+            shutil.rmtree(lite, ignore_errors=True)
+            print(json.dumps(row), flush=True)
+            result["runs"].append(row)
+        path.unlink()
+    result["machine_end"] = f"load average {os.getloadavg()[0]:.1f} when the run ended"
+    return result
+
+
+def markdown(result: dict, command: str) -> str:
+    b = result["base"]
+    lines = [
+        "## Index backends at scale: 100k and 1M views",
+        "",
+        f"`{command}` ({result['date']}; {result['machine']}, {result['machine_end']}). The database: the",
+        f"{b['descriptor']} vectors ({b['dim']} dimensions) of {b['models']} models' {b['views']} views,",
+        f"then perturbed copies of those models (noise {result['copy_noise']} x each vector's norm, renormalised)",
+        f"up to the size; {result['queries']} Quick, Draw! doodles of the index's classes as queries. Recall@10:",
+        "the share of each query's 10 best models (exact cosine) among the backend's 10; latency: the",
+        "index's search for 10 models (256 rows, widened until 10 whole models), one query at a time on",
+        "one thread; memory: the resident memory the backend added, per million views.",
+        "",
+        "| views | backend | recall@10 | p50 ms | p99 ms | build s | GB per 1M views |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in result["runs"]:
+        lines.append(
+            f"| {r['views']:,} | {r['backend']} | {r['recall_at_10']:.3f} | {r['p50_ms']:.1f} | {r['p99_ms']:.1f} "
+            f"| {r['build_s']:.0f} | {r['memory_gb_per_million_views']:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bench.scale_bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--index", type=Path, required=True, help="a faiss-flat index to grow (e.g. the 300 PSB meshes')")
+    p.add_argument("--sizes", type=int, nargs="+", default=[100_000, 1_000_000])
+    p.add_argument("--backends", nargs="+", default=list(BACKENDS))
+    p.add_argument("--queries", type=int, default=200)
+    p.add_argument("--work", type=Path, default=Path("out/scale_bench"), help="the databases' files (deleted after)")
+    p.add_argument("--json", type=Path, default=Path("bench/results/scale_bench.json"))
+    p.add_argument("--out", type=Path, default=None, help="write the table into this BENCHMARKS.md")
+    a = p.parse_args(argv)
+    result = run(a.index, a.sizes, a.backends, a.queries, a.work)
+    save_results(a.json, result)
+    command = "python -m bench.scale_bench " + " ".join(argv if argv is not None else os.sys.argv[1:])
+    if a.out:
+        write_section(a.out, "scale-bench", markdown(result, command))
+    print(markdown(result, command))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
