@@ -130,7 +130,10 @@ class FaissIvfPq(FaissApproximate):
         return f"IVF{min(nlist, n_train)},PQ{m}x{nbits}{refine}"
 
     def _configure(self, index) -> None:
-        faiss.extract_index_ivf(index).nprobe = self.settings.ivf_nprobe
+        ivf = faiss.extract_index_ivf(index)
+        ivf.nprobe = self.settings.ivf_nprobe
+        if isinstance(pq := faiss.downcast_index(ivf), faiss.IndexIVFPQ):
+            pq.do_polysemous_training = False  # minutes of annealing for a Hamming filter not used
         if isinstance(index, faiss.IndexRefine):
             index.k_factor = self.settings.refine_factor
 
