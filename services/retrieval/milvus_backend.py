@@ -235,7 +235,8 @@ class MilvusBackend(IndexBackend):
         return [model for model, _ in out]
 
     def save(self, path: Path) -> None:
-        self._create_collection()
+        with _unavailable(self):
+            self._create_collection()
         where = {"uri": self.uri, "collection": self.collection, "dim": self.dim}
         buffer = io.BytesIO()
         np.savez(buffer, pks=np.array(self._pks, dtype=np.int64), where=np.array(json.dumps(where)))
@@ -248,6 +249,10 @@ class MilvusBackend(IndexBackend):
             raise ValueError(f"{self.name}: {path} names {where['dim']}-d vectors, expected {self.dim}")
         self.collection = self.settings.collection or where["collection"]
         self.uri = self.settings.uri or where["uri"]
+        with _unavailable(self):
+            self._load_rows(pks)
+
+    def _load_rows(self, pks: np.ndarray) -> None:
         client = self._connect()
         if not client.has_collection(self.collection):
             raise ValueError(f"{self.name}: no collection {self.collection!r} at {self.uri}")
