@@ -26,7 +26,8 @@ from services.retrieval.milvus_backend import MAX_VIEWS, MilvusBackend  # noqa: 
 
 
 def _model(model_id: str = "C/x", views: int = 2) -> StoredModel:
-    return StoredModel(CatalogEntry(model_id, "C", f"{model_id}.off", None, views), np.tile([[0.0, 0.0, 1.0]], (views, 1)))
+    entry = CatalogEntry(model_id, "C", f"{model_id}.off", None, views)
+    return StoredModel(entry, np.tile([[0.0, 0.0, 1.0]], (views, 1)))
 
 
 def _unit(n: int, dim: int = 8, seed: int = 0) -> np.ndarray:
