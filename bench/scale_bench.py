@@ -27,6 +27,7 @@ import multiprocessing
 import os
 import resource
 import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -168,12 +169,15 @@ def query_vectors(index, count: int, seed: int = 0) -> np.ndarray:
     return np.stack([index.descriptor.compute(queries[i].image) for i in sorted(pick)]).astype(np.float32)
 
 
-def run(index_dir: Path, sizes, backends, n_queries: int, work: Path) -> dict:
+def run(
+    index_dir: Path, sizes, backends, n_queries: int, work: Path, json_path: Path | None = None, command: str = ""
+) -> dict:
     vectors, owners0, index = base_vectors(index_dir)
     queries = query_vectors(index, n_queries)
     dim = vectors.shape[1]
     work.mkdir(parents=True, exist_ok=True)
     result = {
+        "command": command,
         "machine": machine(),
         "index": str(index_dir),
         "base": {
@@ -201,17 +205,24 @@ def run(index_dir: Path, sizes, backends, n_queries: int, work: Path) -> dict:
             shutil.rmtree(lite, ignore_errors=True)
             print(json.dumps(row), flush=True)
             result["runs"].append(row)
+            save_results(json_path, result)  # each row as it comes: a long run keeps what it measured
         path.unlink()
     result["machine_end"] = f"load average {os.getloadavg()[0]:.1f} when the run ended"
+    save_results(json_path, result)
     return result
 
 
-def markdown(result: dict, command: str) -> str:
+def markdown(results: list[dict]) -> str:
+    """One table of every run of the results (each a run's JSON: its command, machine and date said)."""
+    result = results[0]
     b = result["base"]
+    runs = "; ".join(
+        f"`{r['command']}` ({r['date']}; {r['machine']}, {r.get('machine_end', 'unfinished')})" for r in results
+    )
     lines = [
         "## Index backends at scale: 100k and 1M views",
         "",
-        f"`{command}` ({result['date']}; {result['machine']}, {result['machine_end']}). The database: the",
+        f"{runs}. The database: the",
         f"{b['descriptor']} vectors ({b['dim']} dimensions) of {b['models']} models' {b['views']} views,",
         f"then perturbed copies of those models (noise {result['copy_noise']} x each vector's norm, renormalised)",
         f"up to the size; {result['queries']} Quick, Draw! doodles of the index's classes as queries. Recall@10:",
@@ -222,7 +233,7 @@ def markdown(result: dict, command: str) -> str:
         "| views | backend | recall@10 | p50 ms | p99 ms | build s | GB per 1M views |",
         "|---|---|---|---|---|---|---|",
     ]
-    for r in result["runs"]:
+    for r in (row for result in results for row in result["runs"]):
         lines.append(
             f"| {r['views']:,} | {r['backend']} | {r['recall_at_10']:.3f} | {r['p50_ms']:.1f} | {r['p99_ms']:.1f} "
             f"| {r['build_s']:.0f} | {r['memory_gb_per_million_views']:.2f} |"
@@ -232,20 +243,25 @@ def markdown(result: dict, command: str) -> str:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.scale_bench", description=__doc__.split("\n\n")[0])
-    p.add_argument("--index", type=Path, required=True, help="a faiss-flat index to grow (e.g. the 300 PSB meshes')")
+    p.add_argument("--index", type=Path, help="a faiss-flat index to grow (e.g. the 300 PSB meshes')")
     p.add_argument("--sizes", type=int, nargs="+", default=[100_000, 1_000_000])
     p.add_argument("--backends", nargs="+", default=list(BACKENDS))
     p.add_argument("--queries", type=int, default=200)
     p.add_argument("--work", type=Path, default=Path("out/scale_bench"), help="the databases' files (deleted after)")
     p.add_argument("--json", type=Path, default=Path("bench/results/scale_bench.json"))
     p.add_argument("--out", type=Path, default=None, help="write the table into this BENCHMARKS.md")
+    p.add_argument("--report", type=Path, nargs="+", default=None, help="no run: the table of these results' files")
     a = p.parse_args(argv)
-    result = run(a.index, a.sizes, a.backends, a.queries, a.work)
-    save_results(a.json, result)
-    command = "python -m bench.scale_bench " + " ".join(argv if argv is not None else os.sys.argv[1:])
+    if a.report:
+        results = [json.loads(path.read_text()) for path in a.report]
+    elif a.index is None:
+        p.error("--index DIR (or --report FILE ...) is needed")
+    else:
+        command = "python -m bench.scale_bench " + " ".join(argv if argv is not None else sys.argv[1:])
+        results = [run(a.index, a.sizes, a.backends, a.queries, a.work, a.json, command)]
     if a.out:
-        write_section(a.out, "scale-bench", markdown(result, command))
-    print(markdown(result, command))
+        write_section(a.out, "scale-bench", markdown(results))
+    print(markdown(results))
     return 0
 
 
