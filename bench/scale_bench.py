@@ -12,7 +12,7 @@ described by the index's own descriptor. Ground truth: each query's 10 best mode
 
 Each backend ([faiss] and [milvus] config sections, CLOUDSKETCH_CONFIG) is built, model by model as
 the index build and AddModels add them, in a process of its own; measured there: build time (until
-it can search), resident memory it added (per million views), and for each query, one at a time on
+saved, as the index build ends), resident memory it added (per million views), and for each query, one at a time on
 one thread, the search the index makes for 10 models (services.retrieval.index: 256 rows, widened
 until 10 models are whole) and the recall@10 of its models.
 """
@@ -125,7 +125,7 @@ def run_backend(name: str, path: str, dim: int, owners: np.ndarray, queries: np.
         for m, v in read_models(Path(path), dim, owners, first, min(CHUNK_MODELS, n_models - first)):
             entry = CatalogEntry(f"C{m % 300}/m{m}", f"C{m % 300}", f"m{m}.off", None, len(v))
             backend.add(v, StoredModel(entry, np.tile([[0.0, 0.0, 1.0]], (len(v), 1))))
-    backend.search(queries[:1], 1)  # a trained backend trains on what it holds before its first search
+    backend.save(Path(work) / "saved")  # as the index build ends (a trained backend trains on what it holds)
     build_s = time.perf_counter() - start
     memory = _rss() - rss0
     faiss.omp_set_num_threads(1)  # as the retrieval service searches (search_threads = 1)

@@ -237,6 +237,7 @@ class MilvusBackend(IndexBackend):
     def save(self, path: Path) -> None:
         with _unavailable(self):
             self._create_collection()
+            self._connect().flush(self.collection)  # sealed and indexed: rows still unflushed are scanned one by one
         where = {"uri": self.uri, "collection": self.collection, "dim": self.dim}
         buffer = io.BytesIO()
         np.savez(buffer, pks=np.array(self._pks, dtype=np.int64), where=np.array(json.dumps(where)))
