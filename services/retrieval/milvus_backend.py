@@ -257,6 +257,7 @@ class MilvusBackend(IndexBackend):
         client = self._connect()
         if not client.has_collection(self.collection):
             raise ValueError(f"{self.name}: no collection {self.collection!r} at {self.uri}")
+        client.load_collection(self.collection)  # searchable (a restarted Milvus holds it released)
         held = self._count()
         if held < len(pks):
             raise ValueError(

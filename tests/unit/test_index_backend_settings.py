@@ -117,3 +117,23 @@ def test_a_server_that_does_not_answer_is_unavailable():
     config = dataclasses.replace(load_config(), milvus=MilvusConfig(uri="http://127.0.0.1:1", timeout_s=2))
     with pytest.raises(Unavailable, match="milvus at http://127.0.0.1:1"):
         MilvusBackend(8, config).add(_unit(2), _model())
+
+
+def test_a_restarted_milvus_server_serves_the_saved_index(tmp_path):
+    """A Milvus server restarted holds its collections released: opening the index loads it again."""
+    from tests.milvus_server import MilvusServer
+
+    with MilvusServer() as server:
+        config = dataclasses.replace(load_config(), milvus=MilvusConfig(uri=server.uri))
+        b = MilvusBackend(8, config)
+        vectors = _unit(4)
+        b.add(vectors[:2], _model("C/x"))
+        b.add(vectors[2:], _model("C/y"))
+        b.save(tmp_path / "vectors.milvus")
+        b.close()
+        server.stop()
+        server.start()
+        again = MilvusBackend(8, config)
+        again.load(tmp_path / "vectors.milvus")
+        _, ids = again.search(vectors, 1)
+        assert ids[:, 0].tolist() == [0, 1, 2, 3]
