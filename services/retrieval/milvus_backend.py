@@ -37,6 +37,7 @@ from .records import CatalogEntry
 MAX_TOPK = 16384  # a Milvus search returns at most this many rows (and a query as many)
 VIEW_BITS = 12  # a primary key: 48 bits of the model id's hash, then the view index
 MAX_VIEWS = 1 << VIEW_BITS
+KEY_END = 1 << (48 + VIEW_BITS)  # every key is below
 CATALOG_FIELDS = ["pk", "model_id", "category", "source", "faces", "views", "view", "dx", "dy", "dz", "roll"]
 
 
@@ -298,16 +299,16 @@ def _unavailable(backend: MilvusBackend):
         raise Unavailable(f"milvus at {backend.uri} ({backend.collection}): {exc}") from exc
 
 
-def _all_rows(client, collection: str, expr: str, fields: list[str]) -> list[dict]:
-    """Every row matching expr (past a query's MAX_TOPK limit: an iterator)."""
-    it = client.query_iterator(collection, batch_size=4096, filter=expr, output_fields=fields)
-    out: list[dict] = []
-    try:
-        while batch := it.next():
-            out.extend(batch)
-    finally:
-        it.close()
-    return out
+def _all_rows(client, collection: str, expr: str, fields: list[str], lo: int = 0, hi: int = KEY_END) -> list[dict]:
+    """Every row matching expr with a key in [lo, hi): one query while they are fewer than a query
+    returns, else each half of the key range (keys are hashes, spread evenly)."""
+    rows = client.query(
+        collection, filter=f"({expr}) and pk >= {lo} and pk < {hi}", output_fields=fields, limit=MAX_TOPK
+    )
+    if len(rows) < MAX_TOPK or hi - lo <= 1:
+        return rows
+    mid = (lo + hi) // 2
+    return _all_rows(client, collection, expr, fields, lo, mid) + _all_rows(client, collection, expr, fields, mid, hi)
 
 
 def _rows_by_key(client, collection: str, pks: np.ndarray) -> list[tuple[str, list[int]]]:

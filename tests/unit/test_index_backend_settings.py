@@ -137,3 +137,20 @@ def test_a_restarted_milvus_server_serves_the_saved_index(tmp_path):
         again.load(tmp_path / "vectors.milvus")
         _, ids = again.search(vectors, 1)
         assert ids[:, 0].tolist() == [0, 1, 2, 3]
+
+
+def test_catching_up_lists_more_models_than_one_query_returns(tmp_path, monkeypatch):
+    import services.retrieval.milvus_backend as milvus_backend
+
+    monkeypatch.setattr(milvus_backend, "MAX_TOPK", 8)  # a query's row limit, small: the key range is split
+    config = _milvus(tmp_path)
+    first = MilvusBackend(8, config)
+    first.add(_unit(2), _model("C/first"))
+    first.save(tmp_path / "vectors.milvus")
+    other = MilvusBackend(8, config)
+    other.load(tmp_path / "vectors.milvus")
+    for m in range(30):
+        first.add(_unit(2, seed=m + 1), _model(f"C/m{m:02d}"))
+    seen = other.added_elsewhere()
+    assert sorted(m.entry.model_id for m in seen) == [f"C/m{m:02d}" for m in range(30)]
+    assert other.ntotal == first.ntotal == 62
