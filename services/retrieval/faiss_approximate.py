@@ -5,7 +5,8 @@ the candidates re-scored with better-kept vectors). Parameters: the [faiss] conf
 Both encodings learn from data (the scalar quantiser's ranges, the lists' centroids, the
 sub-quantisers), so the vectors added first wait until there are train_size of them, or until the
 first search or save, and are then trained on and indexed together; later ones (AddModels) are
-encoded with what was learnt. Fewer than MIN_TRAIN vectors are searched exactly until more come.
+encoded with what was learnt, waiting (up to ADD_BATCH of them) for a search or a save, so that a
+large build adds them in parallel batches. Fewer than MIN_TRAIN vectors are searched exactly.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from .backend_config import FaissConfig, pq_sub_quantisers
 from .faiss_backend import read_inner_product_index
 
 MIN_TRAIN = 2  # a quantiser with two centroids needs two vectors
+ADD_BATCH = 8192  # vectors added after training wait for this many (or a search): FAISS adds a batch in parallel
 
 
 class FaissApproximate(IndexBackend):
@@ -55,24 +57,22 @@ class FaissApproximate(IndexBackend):
 
     def add(self, vectors: np.ndarray, model: StoredModel | None = None) -> None:
         v = checked_matrix(vectors, self.dim, "vectors", self.name)
-        if self._index is not None:
-            self._index.add(v)
-            return
         self._pending.append(v)
-        if self.ntotal >= self.settings.train_size:
-            self._train()
+        pending = sum(len(p) for p in self._pending)
+        if pending >= (self.settings.train_size if self._index is None else ADD_BATCH):
+            self._ready()
 
     def search(self, queries: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         k = checked_k(k, self.name)
         q = checked_matrix(queries, self.dim, "queries", self.name)
-        self._train()
+        self._ready()
         if self._index is None:
             return _exact(np.concatenate(self._pending) if self._pending else None, q, k)
         scores, ids = self._index.search(q, k)
         return scores, ids
 
     def save(self, path: Path) -> None:
-        self._train()
+        self._ready()
         if self._index is None:  # too few to train: kept as they are, trained once loaded and grown
             flat = faiss.IndexFlatIP(self.dim)
             for p in self._pending:
@@ -83,7 +83,7 @@ class FaissApproximate(IndexBackend):
 
     def load(self, path: Path) -> None:
         index = read_inner_product_index(path, self.dim, self.name)
-        if isinstance(index, faiss.IndexFlat):
+        if isinstance(index, faiss.IndexFlat):  # saved before there were enough to train on
             self._index, self._pending = None, [index.reconstruct_n(0, index.ntotal)] if index.ntotal else []
             return
         if not isinstance(index, self.expected):
@@ -91,16 +91,18 @@ class FaissApproximate(IndexBackend):
         self._configure(index)
         self._index, self._pending = index, []
 
-    def _train(self) -> None:
-        """Train on the pending vectors and index them (at least MIN_TRAIN of them)."""
-        if self._index is not None or sum(len(p) for p in self._pending) < MIN_TRAIN:
+    def _ready(self) -> None:
+        """Index the pending vectors: trained on first (at least MIN_TRAIN of them), or encoded as learnt."""
+        if not self._pending or (self._index is None and sum(len(p) for p in self._pending) < MIN_TRAIN):
             return
         data = np.concatenate(self._pending)
-        index = faiss.index_factory(self.dim, self.factory(len(data)), faiss.METRIC_INNER_PRODUCT)
-        self._configure(index)
-        index.train(data)
-        index.add(data)
-        self._index, self._pending = index, []
+        if self._index is None:
+            index = faiss.index_factory(self.dim, self.factory(len(data)), faiss.METRIC_INNER_PRODUCT)
+            self._configure(index)
+            index.train(data)
+            self._index = index
+        self._index.add(data)
+        self._pending = []
 
 
 class FaissHnsw(FaissApproximate):
