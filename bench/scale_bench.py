@@ -40,6 +40,9 @@ K_MODELS = 10
 FIRST_ROWS = 256  # what SketchIndex.search asks a backend for first (k = 10)
 BACKENDS = ("faiss-flat", "faiss-hnsw", "faiss-ivfpq", "milvus")
 CHUNK_MODELS = 256
+HNSW_KEYS = ("hnsw_m", "hnsw_ef_construction", "hnsw_ef_search", "hnsw_storage", "train_size")
+IVFPQ_KEYS = ("ivf_nlist", "ivf_nprobe", "pq_m", "refine", "refine_factor", "train_size")
+MILVUS_KEYS = ("index_type", "hnsw_m", "ef_construction", "ef", "nlist", "nprobe")
 
 
 def _rss() -> int:
@@ -238,6 +241,11 @@ def markdown(results: list[dict]) -> str:
             f"| {r['views']:,} | {r['backend']} | {r['recall_at_10']:.3f} | {r['p50_ms']:.1f} | {r['p99_ms']:.1f} "
             f"| {r['build_s']:.0f} | {r['memory_gb_per_million_views']:.2f} |"
         )
+    settings = {r["backend"]: r["settings"] for result in results for r in result["runs"] if r["settings"]}
+    lines += ["", "Settings (services/retrieval/backend_config.py defaults unless CLOUDSKETCH_CONFIG said else):"]
+    for name, values in sorted(settings.items()):
+        keys = MILVUS_KEYS if name == "milvus" else HNSW_KEYS if name == "faiss-hnsw" else IVFPQ_KEYS
+        lines.append(f"- {name}: " + ", ".join(f"{k} = {values[k]!r}" for k in keys if k in values))
     return "\n".join(lines)
 
 
