@@ -13,11 +13,12 @@ REFINES = ("none", "fp16", "sq8", "flat")  # what faiss-ivfpq re-scores its cand
 
 @dataclass(frozen=True)
 class FaissConfig:
-    # faiss-hnsw: graph degree and build-time beam (build), search beam (search); each vector kept
+    # faiss-hnsw: graph degree and build-time beam (build), search beam (search: 512 took recall@10
+    # from 0.95 to 0.98 at 0.6 ms, bench.scale_bench); each vector kept
     # as `hnsw_storage`. sq8 takes a quarter of float32's memory.
     hnsw_m: int = 16
     hnsw_ef_construction: int = 64
-    hnsw_ef_search: int = 128
+    hnsw_ef_search: int = 512
     hnsw_storage: str = "sq8"
     # faiss-ivfpq: ivf_nlist lists (0: 4 sqrt(N) of the vectors it is trained on), ivf_nprobe of
     # them searched; pq_m sub-quantisers of 8 bits (0: one per 8 dimensions, a divisor of the
@@ -60,7 +61,7 @@ class MilvusConfig:
     index_type: str = "HNSW"
     hnsw_m: int = 16
     ef_construction: int = 64
-    ef: int = 128
+    ef: int = 512
     nlist: int = 1024
     nprobe: int = 32
     pq_m: int = 0  # IVF_PQ's sub-quantisers (0: one per 8 dimensions)
