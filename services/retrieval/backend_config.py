@@ -13,9 +13,9 @@ REFINES = ("none", "fp16", "sq8", "flat")  # what faiss-ivfpq re-scores its cand
 
 @dataclass(frozen=True)
 class FaissConfig:
-    # faiss-hnsw: graph degree and build-time beam (build), search beam (search: 512 took recall@10
-    # from 0.95 to 0.98 at 0.6 ms, bench.scale_bench); each vector kept
-    # as `hnsw_storage`. sq8 takes a quarter of float32's memory.
+    # faiss-hnsw: graph degree and build-time beam (build), search beam (search; the index asks for
+    # 256 rows, and a beam of twice that finds nearly all the true ones, BENCHMARKS.md); each vector
+    # kept as `hnsw_storage`: sq8 takes a quarter of float32's memory.
     hnsw_m: int = 16
     hnsw_ef_construction: int = 64
     hnsw_ef_search: int = 512
