@@ -38,6 +38,9 @@ MAX_TOPK = 16384  # a Milvus search returns at most this many rows (and a query 
 VIEW_BITS = 12  # a primary key: 48 bits of the model id's hash, then the view index
 MAX_VIEWS = 1 << VIEW_BITS
 KEY_END = 1 << (48 + VIEW_BITS)  # every key is below
+# pymilvus pings an idle connection every 10 s; a gRPC server's default policy (Milvus Lite's) takes
+# that for abuse and closes it (GOAWAY "too_many_pings"). Every 6 minutes it accepts.
+KEEPALIVE = {"grpc.keepalive_time_ms": 360_000}
 CATALOG_FIELDS = ["pk", "model_id", "category", "source", "faces", "views", "view", "dx", "dy", "dz", "roll"]
 
 
@@ -85,7 +88,11 @@ class MilvusBackend(IndexBackend):
                 Path(self.uri).parent.mkdir(parents=True, exist_ok=True)
             kw = {"db_name": self.settings.db_name} if self.settings.db_name else {}
             self._client = MilvusClient(
-                uri=self.uri, token=self.settings.credentials(), timeout=self.settings.timeout_s, **kw
+                uri=self.uri,
+                token=self.settings.credentials(),
+                timeout=self.settings.timeout_s,
+                grpc_options=KEEPALIVE,
+                **kw,
             )
         return self._client
 
