@@ -159,6 +159,8 @@ def run_backend(name: str, path: str, dim: int, owners: np.ndarray, queries: np.
         "memory_mb": memory / 2**20,
         "memory_gb_per_million_views": memory / 2**30 * 1e6 / total,
         "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+        # what a local backend holds, as it saves it (a shared one saves only its row order)
+        "saved_gb_per_million_views": (Path(work) / "saved").stat().st_size / 2**30 * 1e6 / total,
         "settings": {} if name == "faiss-flat" else settings[name.split("-")[0]],
     }
 
@@ -215,6 +217,11 @@ def run(
     return result
 
 
+def _saved(row: dict) -> str:
+    size = row.get("saved_gb_per_million_views")
+    return "-" if size is None or row["backend"] == "milvus" else f"{size:.2f}"
+
+
 def markdown(results: list[dict]) -> str:
     """One table of every run of the results (each a run's JSON: its command, machine and date said)."""
     result = results[0]
@@ -231,15 +238,16 @@ def markdown(results: list[dict]) -> str:
         f"up to the size; {result['queries']} Quick, Draw! doodles of the index's classes as queries. Recall@10:",
         "the share of each query's 10 best models (exact cosine) among the backend's 10; latency: the",
         "index's search for 10 models (256 rows, widened until 10 whole models), one query at a time on",
-        "one thread; memory: the resident memory the backend added, per million views.",
+        "one thread; memory: the resident memory the backend's process grew by (allocator slack",
+        "included), and the size of the index the backend saves (what a FAISS index holds), per million views.",
         "",
-        "| views | backend | recall@10 | p50 ms | p99 ms | build s | GB per 1M views |",
-        "|---|---|---|---|---|---|---|",
+        "| views | backend | recall@10 | p50 ms | p99 ms | build s | GB per 1M views (resident) | GB per 1M views (saved index) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in (row for result in results for row in result["runs"]):
         lines.append(
             f"| {r['views']:,} | {r['backend']} | {r['recall_at_10']:.3f} | {r['p50_ms']:.1f} | {r['p99_ms']:.1f} "
-            f"| {r['build_s']:.0f} | {r['memory_gb_per_million_views']:.2f} |"
+            f"| {r['build_s']:.0f} | {r['memory_gb_per_million_views']:.2f} | {_saved(r)} |"
         )
     settings = {r["backend"]: r["settings"] for result in results for r in result["runs"] if r["settings"]}
     lines += ["", "Settings (services/retrieval/backend_config.py defaults unless CLOUDSKETCH_CONFIG said else):"]
