@@ -241,7 +241,7 @@ def markdown(results: list[dict]) -> str:
         "one thread; memory: the resident memory the backend's process grew by (allocator slack",
         "included), and the size of the index the backend saves (what a FAISS index holds), per million views.",
         "",
-        "| views | backend | recall@10 | p50 ms | p99 ms | build s | GB per 1M views (resident) | GB per 1M views (saved index) |",
+        "| views | backend | recall@10 | p50 ms | p99 ms | build s | GB / 1M views, resident | GB / 1M views, saved |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in (row for result in results for row in result["runs"]):
