@@ -217,6 +217,28 @@ def run(
     return result
 
 
+TARGETS = {"recall_at_10": 0.95, "p50_ms": 20.0, "memory_gb_per_million_views": 1.5}  # at 1M views
+
+
+def _targets(rows: list[dict]) -> list[str]:
+    """Which backends meet the targets at the largest size measured (recall at least, the others at most)."""
+    largest = max(r["views"] for r in rows)
+    out = []
+    for r in (r for r in rows if r["views"] == largest):
+        missed = [
+            f"{key} {r[key]:.3g}"
+            for key, bound in TARGETS.items()
+            if (r[key] < bound if key == "recall_at_10" else r[key] > bound)
+        ]
+        verdict = "meets every target" if not missed else "misses " + ", ".join(missed)
+        out.append(f"- {r['backend']} at {largest:,} views {verdict}")
+    measured = {r["backend"] for r in rows if r["views"] == largest}
+    for name in sorted({r["backend"] for r in rows} - measured):
+        out.append(f"- {name}: not run at {largest:,} views")
+    targets = ", ".join(f"{k} {'>=' if k == 'recall_at_10' else '<='} {v}" for k, v in TARGETS.items())
+    return [f"Targets ({targets}):", *out]
+
+
 def _saved(row: dict) -> str:
     size = row.get("saved_gb_per_million_views")
     return "-" if size is None or row["backend"] == "milvus" else f"{size:.2f}"
@@ -249,6 +271,7 @@ def markdown(results: list[dict]) -> str:
             f"| {r['views']:,} | {r['backend']} | {r['recall_at_10']:.3f} | {r['p50_ms']:.1f} | {r['p99_ms']:.1f} "
             f"| {r['build_s']:.0f} | {r['memory_gb_per_million_views']:.2f} | {_saved(r)} |"
         )
+    lines += ["", *_targets([row for result in results for row in result["runs"]])]
     settings = {r["backend"]: r["settings"] for result in results for r in result["runs"] if r["settings"]}
     lines += ["", "Settings (services/retrieval/backend_config.py defaults unless CLOUDSKETCH_CONFIG said else):"]
     for name, values in sorted(settings.items()):
