@@ -26,6 +26,10 @@ spec:
           env:
             - {name: CLOUDSKETCH_RETRIEVAL_MODEL_DIR, value: /data/models}
             - {name: CLOUDSKETCH_RETRIEVAL_INDEX_DIR, value: /data/index/current}
+            # faiss-flat keeps the vectors in the index volume; milvus in a Milvus server (its Helm chart's
+            # release `milvus`, deploy/README.md), shared by every replica.
+            - {name: CLOUDSKETCH_RETRIEVAL_BACKEND, value: faiss-flat}
+            - {name: CLOUDSKETCH_MILVUS_URI, value: "http://milvus:19530"}
             - {name: CLOUDSKETCH_RENDER_PLATFORM, value: egl}
             - {name: SEED_DEMO_MODELS, value: "1"}
           resources:  # renders every model's views in this one process

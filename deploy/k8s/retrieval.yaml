@@ -52,6 +52,10 @@ spec:
             - {name: CLOUDSKETCH_RETRIEVAL_PORT, value: "50052"}
             - {name: CLOUDSKETCH_RETRIEVAL_MODEL_DIR, value: /data/models}
             - {name: CLOUDSKETCH_RETRIEVAL_INDEX_DIR, value: /data/index/current}
+            # faiss-flat keeps the vectors in the index volume; milvus in a Milvus server (its Helm chart's
+            # release `milvus`, deploy/README.md), shared by every replica.
+            - {name: CLOUDSKETCH_RETRIEVAL_BACKEND, value: faiss-flat}
+            - {name: CLOUDSKETCH_MILVUS_URI, value: "http://milvus:19530"}
             - {name: CLOUDSKETCH_RETRIEVAL_RENDER_ADDRESS, value: "dns:///render:50051"}
           startupProbe:
             exec: {command: ["python", "/app/deploy/healthcheck.py", "127.0.0.1:50052"]}

@@ -83,7 +83,8 @@ def test_render_is_not_serving_while_its_renderer_is_broken_and_heals_with_a_new
         skip_shaded=True,
         cameras=[convert.camera_to_proto(Camera.from_direction([0, 0, 1]))],
     )
-    service = RenderService(render_server.load_config(port=0, model_dir=models_dir))
+    # No view cache: every call must reach the renderer, or a kept view would hide the broken one.
+    service = RenderService(render_server.load_config(port=0, model_dir=models_dir, view_cache_size=0))
     with running(service) as address, make_channel(address) as ch:
         stub = render_pb2_grpc.RenderStub(ch)
         assert stub.RenderViews(request, timeout=WAIT_S).views

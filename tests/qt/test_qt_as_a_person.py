@@ -244,8 +244,9 @@ def test_cancel_cancels_on_the_server_and_never_hides_what_it_stored(qtbot, wind
 
     # Cancel while the server works: no iteration is stored, none shown.
     window.act_retrieve.trigger()
+    # At once when the call is on the server: its work (search, five ICPs, thumbnails) takes far
+    # longer than a cancellation's way there; a fixed wait could outlast it on a quick machine.
     qtbot.waitUntil(lambda: "server:" in window.stage_label.text(), timeout=CALL_MS)
-    qtbot.wait(1500)  # well into the server's work: search done, ICP or thumbnails under way
     window.cancel_button.click()
     assert not window.runner.busy
     qtbot.wait(8000)  # what the server would have finished by now

@@ -693,7 +693,7 @@ AUTOSCALED = ("render", "align")
 HEADLESS = ("render", "retrieval", "align")  # scaled: clients balance over their pods (gRPC round_robin)
 # the throwaway files kustomization.yaml's secretGenerator reads, as `kubectl kustomize` needs them
 CREDENTIAL_FILES = ("auth-secret", "tls/ca.pem", "tls/tls.pem", "tls/tls.key", "redis-password")
-PINNED_TAG = re.compile(r"\d+\.\d+\.\d+([.-][\w.-]+)?")  # major.minor.patch at least, never `7` or `latest`
+PINNED_TAG = re.compile(r"v?\d+\.\d+\.\d+([.-][\w.-]+)?")  # major.minor.patch at least, never `7` or `latest`
 
 
 def schema_errors(docs) -> list[str]:
@@ -779,7 +779,8 @@ def test_images_are_pinned(rendered, k8s, services):
     for svc_name, svc in services.items():  # compose pulls what it does not build
         if "build" not in svc:
             assert PINNED_TAG.fullmatch(svc["image"].rpartition(":")[2]), f"compose {svc_name}: {svc['image']}"
-            assert svc["image"] in images, f"compose {svc_name} runs {svc['image']}, Kubernetes another version"
+            if "profiles" not in svc:  # an opt-in service (Milvus) comes on Kubernetes from its own chart
+                assert svc["image"] in images, f"compose {svc_name} runs {svc['image']}, Kubernetes another version"
 
 
 @pytest.mark.parametrize("kind,name", WORKLOADS)

@@ -325,6 +325,13 @@ def test_pcd_record_of_absurd_width_rejected_before_parsing(count):
         load_point_cloud(header + b"\0" * 12, fmt="pcd", name="scan.pcd")
 
 
+def test_obj_with_a_vertex_of_two_coordinates_rejected():
+    """Found by the loaders' fuzzing: one short "v" line made trimesh return 2-D vertices."""
+    obj = b"v 0 0 0\nv 1 0\nv 0 1 0\nv 1 1 0\nf 1 3 4\n"
+    with pytest.raises(InvalidInput, match="part.obj: vertices are not x y z triples"):
+        load_mesh(obj, fmt="obj", name="part.obj")
+
+
 def test_pcd_garbage_rejected():
     with pytest.raises(InvalidInput, match="scan.pcd: not a PCD file"):
         load_point_cloud(b"\x00" * 100, fmt="pcd", name="scan.pcd")

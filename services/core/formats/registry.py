@@ -181,7 +181,11 @@ def export_mesh(mesh: trimesh.Trimesh, fmt: str) -> bytes:
 
 
 def _validated_mesh(mesh, name: str, limits: Limits) -> trimesh.Trimesh:
-    vertices = np.asarray(mesh.vertices, dtype=np.float64).reshape(-1, 3)
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    if vertices.size and (vertices.ndim != 2 or vertices.shape[1] != 3):
+        # trimesh's OBJ reader keeps a file's vertices 2-D when one line holds two coordinates
+        raise InvalidInput(name, f"vertices are not x y z triples (got {vertices.shape[-1]} coordinates a vertex)")
+    vertices = vertices.reshape(-1, 3)
     faces = np.asarray(mesh.faces)
     if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
         raise InvalidInput(name, "contains no triangles (empty, truncated or not a mesh)")
