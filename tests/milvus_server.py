@@ -14,34 +14,30 @@ import importlib.util
 import socket
 import subprocess
 import sys
-import tempfile
-import time
-from pathlib import Path
 
 import pytest
 
-from clients.cli.up import free_port
+from tests.server_process import ServerProcess
 
 START_TIMEOUT_S = 120.0  # a bound for a loaded machine, not a speed check
 
 
-class MilvusServer:
+class MilvusServer(ServerProcess):
+    start_timeout_s = START_TIMEOUT_S
+    stop_timeout_s = 20.0
+
     def __init__(self):
         if importlib.util.find_spec("milvus_lite") is None or importlib.util.find_spec("pymilvus") is None:
             pytest.skip("milvus-lite and pymilvus are not installed (pip install '.[milvus]')")
-        self._tmp = tempfile.TemporaryDirectory(prefix="cloudsketch-milvus-")
-        self.dir = Path(self._tmp.name)
-        self.port = free_port()
-        self.proc: subprocess.Popen | None = None
+        super().__init__("cloudsketch-milvus-")
 
     @property
     def uri(self) -> str:
         return f"http://127.0.0.1:{self.port}"
 
-    def start(self) -> MilvusServer:
-        for _ in range(3):
-            log = open(self.dir / "server.log", "ab")  # noqa: SIM115 - the process writes it while it runs
-            self.proc = subprocess.Popen(
+    def _popen(self) -> subprocess.Popen:
+        with open(self.dir / self.log_name, "ab") as log:  # the process keeps writing it while it runs
+            return subprocess.Popen(
                 [
                     sys.executable,
                     "-m",
@@ -57,55 +53,16 @@ class MilvusServer:
                 stdout=log,
                 stderr=subprocess.STDOUT,
             )
-            log.close()
-            if self._wait_ready():
-                return self
-            if self.proc.poll() is None:
-                break
-            self.port = free_port()  # lost the port between picking and binding: pick again
-        self.stop()
-        raise RuntimeError(f"milvus_lite server on port {self.port} did not start:\n{self.log()}")
 
-    def _wait_ready(self) -> bool:
+    def _answers(self) -> bool:
         from pymilvus import MilvusClient
 
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                return False
-            try:
-                with socket.create_connection(("127.0.0.1", self.port), timeout=0.5):
-                    pass
-                client = MilvusClient(uri=self.uri, timeout=5)
-                client.list_collections()
-                client.close()
-                return True
-            except Exception:  # not listening yet, or not answering yet
-                time.sleep(0.1)
-        return False
-
-    def stop(self, timeout: float = 20.0) -> None:
-        proc, self.proc = self.proc, None
-        if proc is None or proc.poll() is not None:
-            return
-        proc.terminate()
         try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-    def log(self) -> str:
-        path = self.dir / "server.log"
-        return path.read_text(errors="replace")[-4000:] if path.exists() else "(no log)"
-
-    def __enter__(self) -> MilvusServer:
-        try:
-            return self.start()
-        except BaseException:
-            self._tmp.cleanup()
-            raise
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-        self._tmp.cleanup()
+            with socket.create_connection(("127.0.0.1", self.port), timeout=0.5):
+                pass
+            client = MilvusClient(uri=self.uri, timeout=5)
+            client.list_collections()
+            client.close()
+            return True
+        except Exception:  # not listening yet, or not answering yet
+            return False
