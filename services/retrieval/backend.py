@@ -50,6 +50,15 @@ class IndexBackend(ABC):
     def __init__(self, dim: int, config: RetrievalConfig | None = None):
         self.dim = int(dim)
 
+    @staticmethod
+    def resolved_config(config: RetrievalConfig | None) -> RetrievalConfig:
+        """The config a backend was given, or the retrieval service's (its files and environment)."""
+        if config is not None:
+            return config
+        from .server import load_config  # the server imports the backends
+
+        return load_config()
+
     @property
     @abstractmethod
     def ntotal(self) -> int:

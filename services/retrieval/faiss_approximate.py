@@ -33,11 +33,7 @@ class FaissApproximate(IndexBackend):
         super().__init__(dim, config)
         if self.dim < 1:
             raise ValueError(f"{self.name}: dimension must be >= 1, got {self.dim}")
-        if config is None:
-            from .server import load_config
-
-            config = load_config()
-        self.settings: FaissConfig = config.faiss
+        self.settings: FaissConfig = self.resolved_config(config).faiss
         self._index = None  # trained and searchable
         self._pending: list[np.ndarray] = []  # added before training
 

@@ -62,11 +62,7 @@ class MilvusBackend(IndexBackend):
         super().__init__(dim, config)
         if self.dim < 2:
             raise ValueError(f"{self.name}: dimension must be >= 2 (a Milvus vector field), got {self.dim}")
-        if config is None:
-            from .server import load_config
-
-            config = load_config()
-        self.settings: MilvusConfig = config.milvus
+        self.settings: MilvusConfig = self.resolved_config(config).milvus
         self.collection = self.settings.collection
         self.uri = self.settings.uri
         self._client = None
