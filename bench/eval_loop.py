@@ -7,7 +7,8 @@ Everything goes through the real services (clients.cli.up.running_stack: render,
 align and session over gRPC, session state in a private redis-server). For each target mesh:
 
 1. a scan: make_scan (2,000 points, Gaussian noise 0.01, a 20% cap cut away, a random rigid pose
-   and scale, all from the target's seed); CreateSession with it;
+   and scale, all from the target's seed; `--scan hard`: HARD_SCAN's 500 points, 1.5% noise, 40% cut
+   away, held to HARD_TARGETS; --points/--noise/--cut set each); CreateSession with it;
 2. the user's view and sketch (simulation.user.sketch_scan): doodle() of the true mesh's line
    drawing from that view;
 3. SubmitSketch; the user takes the top hit; ChooseModel (ICP);
@@ -67,6 +68,12 @@ TARGETS = {
     },
     "leave-one-out": {"success_rate": 0.90},
 }
+# Scans a poor scanner makes: few points, much of the object unseen, more noise; held to its own bar.
+HARD_SCAN = {"n_points": 500, "cap_fraction": 0.4, "noise": 0.015}
+HARD_TARGETS = {
+    "in-database": {"success_rate": 0.95, "chamfer_mean": 0.01, "f_score_mean": 0.9},
+    "leave-one-out": {"success_rate": 0.95},
+}
 
 
 @dataclass(frozen=True)
@@ -87,6 +94,20 @@ class LoopSettings:
             raise ValueError(f"max_sketches must be >= 1, got {self.max_sketches}")
         if self.k < 1:
             raise ValueError(f"k must be >= 1, got {self.k}")
+        if self.n_points < 10 or not 0 <= self.noise < 0.2 or not 0 <= self.cap_fraction < 0.9:
+            raise ValueError(
+                f"scan settings out of range: points {self.n_points} (>= 10), noise {self.noise} (0-0.2), "
+                f"cut {self.cap_fraction} (0-0.9)"
+            )
+
+    @property
+    def hard_scan(self) -> bool:
+        return all(getattr(self, key) == value for key, value in HARD_SCAN.items())
+
+    @property
+    def targets(self) -> dict:
+        """The bar this run is held to: the poor-scan one for HARD_SCAN's scans, else the standard one."""
+        return (HARD_TARGETS if self.hard_scan else TARGETS)[self.regime]
 
 
 def select_targets(entries, classes, limit: int | None, seed: int) -> list:
@@ -244,7 +265,7 @@ def summarize(records: list[dict], settings: LoopSettings) -> dict:
         "watertight_kept": all(r["watertight"] for r in records if r["database_watertight"]),
         "per_class_success": {c: v["success"] / v["n"] for c, v in by_class.items()},
     }
-    t = TARGETS[settings.regime]
+    t = settings.targets
     checks = {"success_rate": summary["success_rate"] >= t["success_rate"]}
     if "times_mean" in t:
         checks["times_mean"] = summary["times_of_sketching"].get("mean", np.inf) <= t["times_mean"]
@@ -303,14 +324,14 @@ def run_loop(
         "wall_s": round(time.perf_counter() - start, 1),
         "summary": summarize(records, settings),
         "paper": PAPER,
-        "issue_targets": TARGETS[settings.regime],
+        "targets": settings.targets,
         "records": records,
     }
 
 
 def format_table(results: dict) -> str:
     s, regime = results["summary"], results["settings"]["regime"]
-    t = TARGETS[regime]
+    t = LoopSettings(**results["settings"]).targets
 
     def row(name, st, fmt="{:.4f}", target="", paper=""):
         if not st.get("n"):
@@ -320,7 +341,9 @@ def format_table(results: dict) -> str:
 
     lines = [
         f"loop evaluation, regime {regime}: {s['targets']} targets, seed {results['settings']['seed']}, "
-        f"up to {results['settings']['max_sketches']} sketches, {results['wall_s']} s",
+        f"up to {results['settings']['max_sketches']} sketches, {results['wall_s']} s; scans of "
+        f"{results['settings']['n_points']} points, noise {results['settings']['noise']}, "
+        f"{results['settings']['cap_fraction']:.0%} cut away",
         f"{'':<34}{'min':>9}{'max':>9}{'mean':>9}{'std':>9}{'target':>12}{'paper':>9}",
         row(
             "times of sketching",
@@ -338,9 +361,14 @@ def format_table(results: dict) -> str:
             f"<= {t['icp_error_mean']}" if "icp_error_mean" in t else "",
             str(PAPER["icp_error_mean"]),
         ),
-        row("Chamfer to true mesh (unit sph.)", s["chamfer"]),
+        row(
+            "Chamfer to true mesh (unit sph.)",
+            s["chamfer"],
+            "{:.4f}",
+            f"<= {t['chamfer_mean']}" if "chamfer_mean" in t else "",
+        ),
         row("  (successful targets)", s["chamfer_successful"]),
-        row("F-score @0.02", s["f_score"], "{:.3f}"),
+        row("F-score @0.02", s["f_score"], "{:.3f}", f">= {t['f_score_mean']}" if "f_score_mean" in t else ""),
         f"{'success within ' + str(results['settings']['max_sketches']) + ' sketches':<34}"
         f"{s['success_rate'] * 100:>8.1f}%{'>= ' + str(int(t['success_rate'] * 100)) + '%':>39}",
         f"{'right class (final model)':<34}{s['right_class_rate'] * 100:>8.1f}%",
@@ -361,16 +389,33 @@ def main(argv=None) -> int:
     p.add_argument("--classes", default=",".join(PAPER_CLASSES), help="comma-separated target classes")
     p.add_argument("--limit", type=int, default=None, help="at most N targets (interleaved by class)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--points", type=int, default=2000)
+    p.add_argument(
+        "--scan",
+        choices=("standard", "hard"),
+        default="standard",
+        help=f"standard: 2,000 points, noise 0.01, a 20%% cap cut; hard: {HARD_SCAN}",
+    )
+    p.add_argument("--points", type=int, default=None, help="points per scan (overrides --scan)")
+    p.add_argument(
+        "--noise", type=float, default=None, help="Gaussian noise sigma, unit-sphere units (overrides --scan)"
+    )
+    p.add_argument(
+        "--cut", type=float, default=None, help="fraction of the surface cut away as a cap (overrides --scan)"
+    )
     p.add_argument("--max-sketches", type=int, default=5)
     p.add_argument("--k", type=int, default=5)
     p.add_argument("--config", default=None, help="TOML config for the services")
     p.add_argument("--out", type=Path, default=None, help="write the results (every target's record) as JSON")
     p.add_argument("--json", action="store_true", help="print the results as JSON, not the table; no progress")
     args = p.parse_args(argv)
-    settings = LoopSettings(
-        regime=args.regime, max_sketches=args.max_sketches, n_points=args.points, k=args.k, seed=args.seed
-    )
+    scan = dict(HARD_SCAN) if args.scan == "hard" else {}
+    for key, value in (("n_points", args.points), ("noise", args.noise), ("cap_fraction", args.cut)):
+        if value is not None:
+            scan[key] = value
+    try:
+        settings = LoopSettings(regime=args.regime, max_sketches=args.max_sketches, k=args.k, seed=args.seed, **scan)
+    except ValueError as exc:
+        p.error(str(exc))
     classes = [c.strip() for c in args.classes.split(",") if c.strip()]
     results = run_loop(args.models, args.index, settings, classes, args.limit, args.config, progress=not args.json)
     results["command"] = "python -m bench.eval_loop " + " ".join(sys.argv[1:] if argv is None else argv)

@@ -88,6 +88,27 @@ def test_summary_counts_failures_as_max_sketches_and_checks_targets():
         el.LoopSettings(regime="nope")
 
 
+def test_hard_scans_are_held_to_their_own_bar():
+    hard = el.LoopSettings(**el.HARD_SCAN)
+    assert hard.hard_scan and hard.targets["chamfer_mean"] == 0.01 and "times_mean" not in hard.targets
+    assert el.LoopSettings(regime="leave-one-out", **el.HARD_SCAN).targets["success_rate"] == 0.95
+    standard = el.LoopSettings()
+    assert not standard.hard_scan and standard.targets == el.TARGETS["in-database"]
+    rec = {
+        "class": "A", "success": True, "final_class": "A", "times_of_sketching": 1, "sketch_similarity": 0.8,
+        "icp_error": 0.02, "chamfer": 0.012, "f_score": 0.95, "watertight": True, "database_watertight": True,
+    }  # fmt: skip
+    assert el.summarize([rec], standard)["targets_met"]["chamfer_mean"] is True  # 0.012 <= 0.015
+    assert el.summarize([rec], hard)["targets_met"]["chamfer_mean"] is False  # 0.012 > 0.01
+
+
+@pytest.mark.parametrize("flag", [["--cut", "0.95"], ["--noise", "-1"], ["--points", "3"]])
+def test_scan_settings_out_of_range_are_refused_by_name(flag, capsys):
+    with pytest.raises(SystemExit):
+        el.main(["--models", "m", "--index", "i", "--scan", "hard", *flag])
+    assert "scan settings out of range" in capsys.readouterr().err
+
+
 @pytest.mark.timeout(1800)  # builds the demo index first when no cache has it (minutes; a hang guard only)
 def test_leave_one_out_run_on_the_demo_database(monkeypatch):
     from simulation.demo_database import ensure_database
