@@ -293,6 +293,17 @@ def parse_turns(spec: str) -> tuple:
         raise ValueError(f"--turns: expected degrees, comma-separated, or every:D, got {spec!r}") from None
 
 
+def query_turns(spec: str, penalty: float) -> QueryTurns:
+    """A turn spec as QueryTurns: parse_turns' forms, optionally '+fine:OFFSETS' for coarse-to-fine
+    ('every:30+fine:-10,-5,5,10': the offsets also searched around the leading hits' turns)."""
+    coarse, _, fine = spec.partition("+fine:")
+    try:
+        offsets = tuple(float(d) for d in fine.split(",") if d.strip())
+    except ValueError:
+        raise ValueError(f"fine turns: expected offsets in degrees, comma-separated, got {fine!r}") from None
+    return QueryTurns(parse_turns(coarse), penalty, fine=offsets)
+
+
 def parse_category_turns(spec: str | None):
     """--category-turns: None or 'index' (the index's own turns and offsets), 'none' (neither), 'tune'
     (both calibrated on the tuning half of the doodles), 'cv' (both cross-validated, human queries), or
@@ -715,7 +726,8 @@ def main(argv=None) -> int:
         "--turns",
         default=",".join(str(d) for d in RetrievalConfig.query_turns),
         help="turns (degrees, comma-separated, 0 first) the sketch is also searched at, or every:D for "
-        "turns every D degrees (default: the retrieval service's; 0: the sketch as drawn only)",
+        "turns every D degrees (default: the retrieval service's; 0: the sketch as drawn only); "
+        "'+fine:-10,-5,5,10' adds coarse-to-fine offsets around the leading hits' turns",
     )
     p.add_argument(
         "--turn-penalty",
@@ -758,7 +770,7 @@ def main(argv=None) -> int:
         p.error("--index is required (or --compare)")
     try:
         pooling = ClassPooling(a.class_pooling, a.class_pooling_top)
-        turns = QueryTurns(parse_turns(a.turns), a.turn_penalty)
+        turns = query_turns(a.turns, a.turn_penalty)
         refinement = ViewRefinement(a.refine_top, a.refine_ring, a.refine_ring_deg)
         category_turns = parse_category_turns(a.category_turns)
         if category_turns == "cv" and (a.queries != "human" or a.split != "all"):

@@ -1,7 +1,8 @@
 """What query turns cost a search: the same sketches searched with each set of turns, alternated in
 one process, medians and ratios to the sketch searched as drawn.
 
-    python -m bench.turn_cost --index DIR [--turns 0 every:90 every:45 every:30] [--sketches 30] \\
+    python -m bench.turn_cost --index DIR [--turns 0 every:90 every:45 every:30 every:30+fine:-10,-5,5,10] \\
+        [--sketches 30] \\
         [--refine-top 0] [--json out.json]
 
 The sketches are the first doodles of the report half of quickdraw_dev (bench.doodle_split), one
@@ -22,11 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from bench import doodle_split
-from bench.eval_retrieval import parse_turns
+from bench.eval_retrieval import query_turns
 from bench.queries import DEFAULT_QUICKDRAW, quickdraw_queries
 from bench.report import machine, print_result, save_results
 from services.retrieval.config import RetrievalConfig
-from services.retrieval.query_turns import QueryTurns
 from services.retrieval.view_refinement import ViewRefinement
 
 
@@ -53,11 +53,11 @@ def measure(index, images, turn_sets, refinement: ViewRefinement) -> dict:
         name: SearchOptions(
             k=10,
             pooling=config.pooling,
-            turns=QueryTurns(d, config.query_turn_penalty),
+            turns=query_turns(spec, config.query_turn_penalty),
             refinement=refinement,
             drawer=drawer,
         )
-        for name, d in turn_sets.items()
+        for name, spec in turn_sets.items()
     }
     times: dict[str, list[float]] = {name: [] for name in turn_sets}
     cpu: dict[str, list[float]] = {name: [] for name in turn_sets}
@@ -76,7 +76,7 @@ def measure(index, images, turn_sets, refinement: ViewRefinement) -> dict:
     base = float(np.median(next(iter(cpu.values()))))
     return {
         name: {
-            "turns": len(turn_sets[name]),
+            "turns": len(options[name].turns.degrees),  # coarse; fine ones come per sketch
             "median_ms": round(1e3 * float(np.median(t)), 1),
             "p90_ms": round(1e3 * float(np.percentile(t, 90)), 1),
             "cpu_median_ms": round(1e3 * float(np.median(cpu[name])), 1),
@@ -98,9 +98,9 @@ def main(argv=None) -> int:
     p.add_argument("--json", type=Path, help="write the results here too")
     a = p.parse_args(argv)
     try:
-        turn_sets = {spec: parse_turns(spec) for spec in a.turns}
-        for d in turn_sets.values():
-            QueryTurns(d)
+        turn_sets = {spec: spec for spec in a.turns}
+        for spec in a.turns:
+            query_turns(spec, 0.0)
         refinement = ViewRefinement(a.refine_top, RetrievalConfig.refine_ring, RetrievalConfig.refine_ring_deg)
     except ValueError as exc:
         p.error(str(exc))

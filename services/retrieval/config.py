@@ -38,6 +38,10 @@ class RetrievalConfig(ServiceConfig):
     # more descriptor and scan of the index) finds sketches drawn turned by any angle.
     query_turns: tuple = (0,)
     query_turn_penalty: float = 0.03
+    # Coarse-to-fine turns: these offsets (degrees) also searched around the turns the
+    # query_turn_fine_leaders best hits matched at; () off. BENCHMARKS.md measures [-10, -5, 5, 10].
+    query_turn_fine: tuple = ()
+    query_turn_fine_leaders: int = 3
     # View refinement (services.retrieval.view_refinement): the refine_top best models re-scored at
     # refine_ring views refine_ring_deg around their best view, drawn by the render service at
     # render_address (search goes on unrefined, logged, when it cannot draw); refine_top = 0: off.
@@ -63,7 +67,12 @@ class RetrievalConfig(ServiceConfig):
 
     @property
     def turns(self) -> QueryTurns:
-        return QueryTurns(tuple(self.query_turns), self.query_turn_penalty)
+        return QueryTurns(
+            tuple(self.query_turns),
+            self.query_turn_penalty,
+            fine=tuple(self.query_turn_fine),
+            fine_leaders=self.query_turn_fine_leaders,
+        )
 
     @property
     def refinement(self) -> ViewRefinement:

@@ -24,7 +24,7 @@ from . import persistence, ranking, view_refinement
 from .backend import IndexBackend, StoredModel
 from .class_pooling import ClassPooling
 from .descriptor import Descriptor
-from .query_turns import QueryTurns
+from .query_turns import QueryTurns, turn_image
 from .records import VIEW_DTYPE, CatalogEntry, Hit
 from .view_refinement import ViewDrawer, ViewRefinement
 
@@ -249,6 +249,9 @@ class SketchIndex:
         vectors = self._vectors(query, turns)
         k = options.refinement.hits_wanted(options.k) if options.refines else options.k
         hits = self._ranked(vectors, turns, k, options)
+        if turns.fine and turns.active and hits and not isinstance(query, QueryVectors):
+            turns, vectors = self._finer(query, turns, vectors, hits)
+            hits = self._ranked(vectors, turns, k, options)
         if not options.refines:
             return hits
         pool_weight = options.pooling.weight if options.pools else 0.0
@@ -274,6 +277,17 @@ class SketchIndex:
         if not turns.active:
             return np.asarray(self.descriptor.compute(query), dtype=np.float32).reshape(1, -1)
         return np.asarray(self.descriptor.compute_many(turns.turned(query)), dtype=np.float32)
+
+    def _finer(self, sketch: np.ndarray, turns: QueryTurns, vectors: np.ndarray, hits: list[Hit]):
+        """The coarse-to-fine turns around the leading hits' and their vectors (only the new turns
+        described; the coarse ones kept)."""
+        finer = turns.finer([h.roll_deg for h in hits])
+        described = dict(zip(turns.all_degrees, vectors, strict=True))
+        new = [d for d in finer.all_degrees if d not in described]
+        if new:
+            fresh = self.descriptor.compute_many([turn_image(sketch, d) for d in new])
+            described.update(zip(new, np.asarray(fresh, dtype=np.float32), strict=True))
+        return finer, np.stack([described[d] for d in finer.all_degrees])
 
     def _ranked(self, vectors: np.ndarray, turns: QueryTurns, k: int, options: SearchOptions) -> list[Hit]:
         per_model = options.views_per_model

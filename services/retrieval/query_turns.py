@@ -18,6 +18,11 @@ add to a category's cosines (a category whose views people draw unlike its model
 flying birds against sitting ones, scores a little low): both are measured from people's sketches
 (services.retrieval.category_calibration) and kept with the index, so a whole category stored on its
 side is found without the others paying for it.
+
+Turns every 30 degrees leave a sketch up to 15 degrees from the nearest one, more than the
+descriptor tolerates for the exact model (about 5). `fine` offsets search coarse-to-fine instead of
+finer everywhere: after the coarse search, the sketch is turned also by each offset around the turns
+that the `fine_leaders` best hits matched at, and the search runs again with them (`finer`).
 """
 
 from __future__ import annotations
@@ -83,6 +88,8 @@ class QueryTurns:
     penalty: float = 0.03  # subtracted from a turned match's cosine
     by_category: tuple = ()  # ((category, (degrees, ...)), ...): turns for that category's views only
     offsets: tuple = ()  # ((category, offset), ...): added to that category's cosines
+    fine: tuple = ()  # offsets (degrees) also searched around the leading hits' turns; (): none
+    fine_leaders: int = 3  # how many of the best hits' turns the fine offsets go around
 
     def __post_init__(self):
         degrees = plane_turns(self.degrees)
@@ -105,12 +112,45 @@ class QueryTurns:
             if not -MAX_OFFSET <= o <= MAX_OFFSET:
                 raise ValueError(f"category {c!r}'s offset must be in [-{MAX_OFFSET}, {MAX_OFFSET}], got {o}")
         object.__setattr__(self, "offsets", offsets)
+        try:
+            fine = tuple(sorted({float(d) for d in self.fine}))
+        except (TypeError, ValueError):
+            raise ValueError(f"fine query turns must be offsets in degrees, got {self.fine!r}") from None
+        if any(not (np.isfinite(d) and 0 < abs(d) < 180) for d in fine) or len(fine) > MAX_TURNS:
+            raise ValueError(
+                f"fine query turns must be at most {MAX_TURNS} offsets in (-180, 180) other than 0, got {self.fine!r}"
+            )
+        object.__setattr__(self, "fine", tuple(int(d) if d.is_integer() else d for d in fine))
+        if not isinstance(self.fine_leaders, (int, np.integer)) or not 1 <= self.fine_leaders <= 64:
+            raise ValueError(f"fine_leaders must be 1-64, got {self.fine_leaders!r}")
 
     def with_categories(
         self, turns: Mapping[str, Sequence[int]], offsets: Mapping[str, float] | None = None
     ) -> QueryTurns:
         """These turns with `turns` (and `offsets`) as the per-category ones, replacing any."""
-        return QueryTurns(self.degrees, self.penalty, tuple(turns.items()), tuple((offsets or {}).items()))
+        return QueryTurns(
+            self.degrees,
+            self.penalty,
+            tuple(turns.items()),
+            tuple((offsets or {}).items()),
+            self.fine,
+            self.fine_leaders,
+        )
+
+    def finer(self, leader_rolls: Sequence[float]) -> QueryTurns:
+        """These turns plus the fine offsets around the turns the leading hits matched at (their
+        rolls), with no fine stage of their own; the turns searched stay at most MAX_TURNS."""
+        centres = [(360.0 - float(r)) % 360.0 for r in leader_rolls[: self.fine_leaders]]
+        have = set(self.degrees)
+        extra = []
+        for centre in centres:
+            for offset in self.fine:
+                d = round((centre + offset) % 360.0, 3)
+                d = 0.0 if d == 360.0 else d
+                if d not in have and len(have) < MAX_TURNS:
+                    have.add(d)
+                    extra.append(d)
+        return QueryTurns((*self.degrees, *extra), self.penalty, self.by_category, self.offsets, (), self.fine_leaders)
 
     @property
     def all_degrees(self) -> tuple[float, ...]:

@@ -202,3 +202,33 @@ def test_a_sketch_turned_by_any_angle_finds_its_model_with_the_roll(hooks):
         hit = hooks.search(turn_image(_hook(), degrees), SearchOptions(k=1, turns=turns))[0]
         gap = abs((hit.roll_deg - degrees + 180) % 360 - 180)
         assert hit.model_id == "Hook/hook" and gap <= 15 + 8, (degrees, hit)
+
+
+def test_fine_turns_go_around_the_leaders_turns():
+    turns = QueryTurns(evenly_spaced(12), penalty=0.03, fine=(10, -5, 5, -10), fine_leaders=2)
+    assert turns.fine == (-10, -5, 5, 10)
+    # Rolls 120 and 350 are the sketch turned by 240 and 10; the third leader is beyond fine_leaders.
+    finer = turns.finer([120.0, 350.0, 200.0])
+    added = sorted(set(finer.degrees) - set(turns.degrees))
+    assert added == [5, 15, 20, 230, 235, 245, 250]  # 0 (= 10 - 10) was a coarse turn already
+    assert finer.fine == () and finer.penalty == 0.03 and finer.degrees[0] == 0
+    many = QueryTurns(evenly_spaced(MAX_TURNS - 2), fine=(1, 2, 3))
+    assert len(many.finer([0.0, 90.0]).degrees) == MAX_TURNS  # never beyond what a search may try
+    for bad, message in (((0,), "other than 0"), ((180,), r"\(-180, 180\)"), (("x",), "offsets in degrees")):
+        with pytest.raises(ValueError, match=message):
+            QueryTurns(evenly_spaced(12), fine=bad)
+    with pytest.raises(ValueError, match="fine_leaders"):
+        QueryTurns(evenly_spaced(12), fine=(5,), fine_leaders=0)
+
+
+def test_coarse_to_fine_turns_close_the_gap_to_the_sketchs_turn(hooks):
+    coarse = QueryTurns(evenly_spaced(12), penalty=0.03)
+    fine = QueryTurns(evenly_spaced(12), penalty=0.03, fine=(-10, -5, 5, 10))
+    for degrees in (75.0, 140.0, 200.0):  # 7-15 degrees from the nearest coarse turn, for either of its two views
+        sketch = turn_image(_hook(), degrees)
+        was = hooks.search(sketch, SearchOptions(k=1, turns=coarse))[0]
+        hit = hooks.search(sketch, SearchOptions(k=1, turns=fine))[0]
+        true_roll = degrees - (8.0 if hit.view_index == 1 else 0.0)  # view 1 is the hook turned by 8
+        gap = abs((hit.roll_deg - true_roll + 180) % 360 - 180)
+        assert hit.model_id == "Hook/hook" and gap <= 5, (degrees, hit)
+        assert hit.score >= was.score - 1e-6, (degrees, hit, was)
