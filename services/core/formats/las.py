@@ -1,7 +1,8 @@
 """LAS and LAZ point clouds (airborne and terrestrial lidar, photogrammetry) through laspy.
 
-LAZ is LAS compressed with LASzip; laspy decompresses it through the lazrs backend. The header's
-point count is checked against max_points before any point is read.
+LAZ is LAS compressed with LASzip; laspy decompresses it through the lazrs backend, in a child
+process (services.core.formats.isolated: lazrs aborts the process it runs in on some corrupt files).
+The header's point count is checked against max_points before any point is read.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import numpy as np
 from services.core.errors import ServiceError
 from services.core.limits import InvalidInput, Limits, check
 
+from .isolated import run_isolated
 from .registry import POINT_CLOUD, Loader, describe, register
 from .scans import first_line, missing, scan_library
 
@@ -62,16 +64,19 @@ def _load_las(data: bytes, name: str, limits: Limits, fmt: str) -> np.ndarray:
             declared = int(reader.header.point_count)
             fmt = "LAZ" if reader.header.are_points_compressed else "LAS"
             check(f"{name} points", declared, limits.max_points, "max_points")  # before reading any
-            if reader.header.are_points_compressed:
+            compressed = reader.header.are_points_compressed
+            if compressed:
+                scan_library("lazrs", fmt)  # laspy imports its LAZ backend only when it meets the points
                 _check_chunk_count(data, reader.header.offset_to_point_data, declared, name)
                 _check_chunk_size(reader.header.vlrs, name)
             else:
                 _check_length(reader.header, declared, len(data), name)
-            points = reader.read_points(declared)
-            xyz = np.stack([np.asarray(points.x), np.asarray(points.y), np.asarray(points.z)], axis=1)
-    except ServiceError:  # the limit and the length check, raised inside the reader's block
+                xyz = _xyz(reader.read_points(declared))
+        if compressed:  # lazrs can abort the process it runs in: decompress in a child of its own
+            xyz = run_isolated(_read_compressed, data, declared, name=name, what="LAZ point data")
+    except ServiceError:  # the limits and checks, raised inside the reader's block
         raise
-    except ImportError as exc:  # laspy imports its LAZ backend when it meets compressed points
+    except ImportError as exc:
         raise missing("lazrs", "LAZ") from exc
     except laspy.errors.LaspyException as exc:
         raise InvalidInput(name, f"not a valid {fmt} file ({first_line(exc)})") from exc
@@ -82,6 +87,18 @@ def _load_las(data: bytes, name: str, limits: Limits, fmt: str) -> np.ndarray:
     if len(xyz) != declared:
         raise InvalidInput(name, f"truncated {fmt}: the header declares {declared} points, the file holds {len(xyz)}")
     return xyz.astype(np.float64)
+
+
+def _xyz(points) -> np.ndarray:
+    return np.stack([np.asarray(points.x), np.asarray(points.y), np.asarray(points.z)], axis=1)
+
+
+def _read_compressed(data: bytes, declared: int) -> np.ndarray:
+    """In the child process (services.core.formats.isolated): the LAZ file's coordinates."""
+    import laspy
+
+    with laspy.open(io.BytesIO(data)) as reader:
+        return _xyz(reader.read_points(declared))
 
 
 def _check_chunk_count(data: bytes, point_offset: int, declared: int, name: str) -> None:
