@@ -95,8 +95,7 @@ def _xyz(points) -> np.ndarray:
 
 def _read_compressed(data: bytes, declared: int) -> np.ndarray:
     """In the child process (services.core.formats.isolated): the LAZ file's coordinates."""
-    import laspy
-
+    laspy = scan_library("laspy", "LAZ")
     with laspy.open(io.BytesIO(data)) as reader:
         return _xyz(reader.read_points(declared))
 
