@@ -21,9 +21,12 @@ class LimitExceeded(ResourceExhausted):
     """A request is over a configured size limit."""
 
     def __init__(self, name: str, value, limit, detail: str = ""):
-        self.name, self.value, self.limit = name, value, limit
+        self.name, self.value, self.limit, self.detail = name, value, limit, detail
         extra = f" ({detail})" if detail else ""
         super().__init__(f"{name}: {value} exceeds the limit of {limit}{extra}")
+
+    def __reduce__(self):  # picklable: a decoder's child process raises it in the service's
+        return type(self), (self.name, self.value, self.limit, self.detail)
 
 
 class InvalidInput(InvalidArgument, ValueError):
@@ -32,6 +35,9 @@ class InvalidInput(InvalidArgument, ValueError):
     def __init__(self, source: str, problem: str):
         self.source, self.problem = source, problem
         super().__init__(f"{source}: {problem}")
+
+    def __reduce__(self):
+        return type(self), (self.source, self.problem)
 
 
 def check(name: str, value, limit, detail: str = "") -> None:

@@ -13,7 +13,7 @@ import pytest
 from services.core import formats
 from services.core.formats import las
 from services.core.formats.isolated import run_isolated
-from services.core.limits import InvalidInput
+from services.core.limits import InvalidInput, LimitExceeded
 
 from .test_formats_scans import laspy_file
 
@@ -101,3 +101,32 @@ def test_laz_that_makes_lazrs_allocate_the_impossible_costs_only_the_request():
         run_isolated(las._read_compressed, bytes(data), 400, name="site.laz", what="LAZ point data")
     clean = formats.load_point_cloud(laspy_file(rng.normal(size=(50, 3)), compress=True), name="next.laz")
     assert clean.shape == (50, 3)
+
+
+def _over_limit() -> None:
+    from services.core.limits import check
+
+    check("f.e57 points", 10, 5, "max_points")
+
+
+def test_a_refusal_raised_in_the_child_keeps_its_kind():
+    with pytest.raises(LimitExceeded, match=r"f.e57 points: 10 exceeds the limit of 5 \(max_points\)") as got:
+        run_isolated(_over_limit, name="f.e57", what="E57")
+    assert (got.value.name, got.value.value, got.value.limit) == ("f.e57 points", 10, 5)
+
+
+def _complain() -> None:
+    os.write(2, b"**** Got an e57 exception: ErrorBadChecksum\n")  # as libE57Format does, past Python
+    raise RuntimeError("checksum mismatch")
+
+
+def test_a_decoders_complaints_on_stderr_stay_out_of_the_services_log(capfd):
+    with pytest.raises(InvalidInput, match=r"scan.e57: corrupt or truncated E57 \(RuntimeError: checksum mismatch\)"):
+        run_isolated(_complain, name="scan.e57", what="E57")
+    assert "e57 exception" not in capfd.readouterr().err
+
+
+def test_a_corrupt_e57_is_refused_through_the_child():
+    data = b"ASTM-E57" + bytes(range(256)) * 8  # the signature, then no E57 at all
+    with pytest.raises(InvalidInput, match=r"scan.e57: not a valid E57 file"):
+        formats.load_point_cloud(data, name="scan.e57")

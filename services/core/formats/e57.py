@@ -3,7 +3,9 @@
 Every scan in the file is read in the file's frame (each scan's pose applied, spherical coordinates
 converted, points flagged invalid dropped) and the scans are concatenated. libE57Format reads only
 real files, so the bytes go through a temporary file. The headers' point counts are checked
-against max_points before any point is read.
+against max_points before any point is read. libE57Format runs in a child process
+(services.core.formats.isolated): a crash on a crafted file is that file's refusal, and its
+complaints on stderr stay out of the service's log.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 from services.core.errors import ServiceError
 from services.core.limits import InvalidInput, Limits, check
 
+from .isolated import run_isolated
 from .registry import POINT_CLOUD, describe, register
 from .scans import first_line, scan_library
 
@@ -23,9 +26,15 @@ _SIGNATURE = b"ASTM-E57"
 
 
 def _load_e57(data: bytes, name: str, limits: Limits) -> np.ndarray:
-    pye57 = scan_library("pye57", "E57")
+    scan_library("pye57", "E57")  # a missing extra is the service's lack, said here, not the child's
     if not data.startswith(_SIGNATURE):
         raise InvalidInput(name, "not an E57 file (no ASTM-E57 signature)")
+    return run_isolated(_read_e57, data, name, limits, name=name, what="E57")
+
+
+def _read_e57(data: bytes, name: str, limits: Limits) -> np.ndarray:
+    """In the child process (services.core.formats.isolated): every scan's points."""
+    pye57 = scan_library("pye57", "E57")
     with tempfile.TemporaryDirectory(prefix="cloudsketch-e57-") as tmp:
         path = Path(tmp) / "scan.e57"
         path.write_bytes(data)
