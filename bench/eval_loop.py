@@ -196,6 +196,7 @@ def run_target(client, store, draw_truth, target, settings: LoopSettings, target
         truth_placed = scan.mesh.copy()
         truth_placed.apply_transform(true_pose)
         cmp = compare(final_mesh, truth_placed, n=settings.chamfer_samples, seed=target_seed)
+        pose_error = _pose_error(pose, true_pose) if final_it.chosen_model_id == target.id else None
         # Watertight as the user gets it: the exported file, against the database model itself.
         exported = formats.load_mesh(client.export(sid, "ply").mesh.data, "ply")
         watertight = is_watertight(exported)
@@ -213,6 +214,8 @@ def run_target(client, store, draw_truth, target, settings: LoopSettings, target
         "sketch_similarity": float(final_it.chosen_score),
         "icp_error": float(final_it.inlier_rmse),
         "icp_fitness": float(final_it.fitness),
+        # the target itself chosen: how far ICP's pose is from the truth (why a right model can fit badly)
+        "pose_error": pose_error,
         "chamfer": cmp.chamfer,
         "f_score": cmp.f_score,
         "watertight": watertight,
@@ -234,6 +237,16 @@ def _stats(values) -> dict:
         "std": float(v.std()),
         "median": float(np.median(v)),
     }
+
+
+def _pose_error(pose: np.ndarray, true_pose: np.ndarray) -> dict:
+    """The fitted pose against the true one (both similarity transforms of the same model):
+    the rotation between them in degrees, and the ratio of their scales."""
+    a, b = np.asarray(pose)[:3, :3], np.asarray(true_pose)[:3, :3]
+    sa, sb = np.cbrt(np.linalg.det(a)), np.cbrt(np.linalg.det(b))
+    turn = (a / sa) @ (b / sb).T
+    angle = np.degrees(np.arccos(np.clip((np.trace(turn) - 1) / 2, -1.0, 1.0)))
+    return {"rotation_deg": round(float(angle), 2), "scale_ratio": round(float(sa / sb), 4)}
 
 
 def summarize(records: list[dict], settings: LoopSettings) -> dict:

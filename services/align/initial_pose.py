@@ -39,20 +39,25 @@ def initial_pose_from_views(matched_view_direction, sketch_camera: Camera, model
 
 
 def initial_pose_candidates(
-    view_directions, sketch_camera: Camera, roll_deg: Sequence[float] = (0.0,), flip: bool = False, model_up=None
+    view_directions,
+    sketch_camera: Camera,
+    roll_deg: Sequence[float] = (0.0,),
+    flip: bool = False,
+    model_up=None,
+    yaw_deg: Sequence[float] = (0.0,),
 ) -> list[np.ndarray]:
     """Initial poses for align_best_of: each matched view (e.g. the top few hits' views), each
-    turned about the sketch camera's view axis by roll_deg; flip adds each turned 180 degrees about
-    the camera's up axis (a silhouette cannot tell front from back on a symmetric object)."""
+    turned about the sketch camera's view axis by roll_deg, then about the camera's up axis by each
+    of yaw_deg; flip is yaw_deg (0, 180) (a silhouette cannot tell front from back on a symmetric
+    object; nor, on a sparse sketch of a chair or a table, front from side: (0, 90, 180, 270))."""
     dirs = np.asarray(view_directions, dtype=np.float64).reshape(-1, 3)
     if len(dirs) == 0:
         raise ValueError("candidate_poses needs at least one view direction")
     c_rot = _rotation_part(sketch_camera.view_matrix(), "sketch_camera")
     view_axis, up_axis = c_rot[2], c_rot[1]  # camera +Z and +Y in world (cloud) coordinates
-    turns = [Rotation.from_rotvec(np.radians(a) * view_axis).as_matrix() for a in roll_deg]
-    if flip:
-        half = Rotation.from_rotvec(np.pi * up_axis).as_matrix()
-        turns += [half @ t for t in turns]
+    rolls = [Rotation.from_rotvec(np.radians(a) * view_axis).as_matrix() for a in roll_deg]
+    yaws = sorted({float(y) % 360.0 for y in yaw_deg} | ({0.0, 180.0} if flip else set()))
+    turns = [Rotation.from_rotvec(np.radians(y) * up_axis).as_matrix() @ t for y in yaws for t in rolls]
     out = []
     for d in dirs:
         base = initial_pose_from_views(d, sketch_camera, model_up)

@@ -75,8 +75,8 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
             up = convert.vec3_from_proto(fv.matched_view_up) if fv.HasField("matched_view_up") else None
             if up is not None and (not np.all(np.isfinite(up)) or np.linalg.norm(up) < 1e-9):
                 raise InvalidArgument("from_view.matched_view_up must be a finite non-zero vector when set")
-            rolls, flip = self.config.start_turns
-            return initial_pose_candidates([direction], camera, roll_deg=rolls, flip=flip, model_up=up)
+            rolls, yaws = self.config.start_turns
+            return initial_pose_candidates([direction], camera, roll_deg=rolls, model_up=up, yaw_deg=yaws)
         return [
             convert.matrix_from_proto(
                 request.initial_pose if request.HasField("initial_pose") else None, "initial_pose"

@@ -8,6 +8,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from services.align.aligner import Aligner, AlignParams, AlignResult
+from services.align.config import AlignConfig
 from services.align.initial_pose import (
     align_best_of,
     database_camera,
@@ -92,6 +93,21 @@ def test_candidates_roll_about_the_view_axis_and_flip_about_the_up_axis():
     assert abs(np.linalg.norm(flip) - np.pi) < 1e-9 and abs(abs(flip @ rot[1]) - np.pi) < 1e-9
     with pytest.raises(ValueError, match="at least one"):
         initial_pose_candidates(np.zeros((0, 3)), sketch)
+
+
+def test_quarter_turn_candidates_turn_about_the_up_axis():
+    sketch = Camera(eye=(0.5, 1.0, 2.0))
+    view = opensse_102()[3]
+    roll, yaw = AlignConfig(view_candidates="quarter-turns").start_turns
+    cands = initial_pose_candidates([view], sketch, roll_deg=roll, yaw_deg=yaw)
+    assert len(cands) == 4
+    base, up = initial_pose_from_views(view, sketch), sketch.view_matrix()[1, :3]
+    for i, cand in enumerate(cands):
+        turn = Rotation.from_matrix(cand[:3, :3] @ base[:3, :3].T).as_rotvec()
+        want = Rotation.from_rotvec(np.radians(90 * i) * up).as_rotvec()
+        assert np.allclose(turn, want, atol=1e-9), i
+    flip = initial_pose_candidates([view], sketch, flip=True, yaw_deg=(0.0, 180.0))
+    assert len(flip) == 2  # flip and a 180-degree yaw are the same start, tried once
 
 
 # --- align_best_of ------------------------------------------------------------------------------
