@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import grpc
+
 from cloudsketch.v1 import common_pb2, session_pb2, session_pb2_grpc
 from services.core import convert
 from services.core.client import make_channel
@@ -9,6 +11,7 @@ from services.core.defaults import DEFAULT_K
 from services.core.tls import ClientTls
 
 DEFAULT_TIMEOUT_S = 120.0  # a call's deadline: SubmitSketch aligns several hits, ChooseModel renders overlays
+WATCH_S = 0.25  # how often a watched call's watch() runs
 
 
 class SessionClient:
@@ -30,8 +33,19 @@ class SessionClient:
     def __exit__(self, *exc):
         self.close()
 
-    def call(self, method: str, request, timeout: float | None = None):
-        return getattr(self.stub, method)(request, timeout=timeout or self.timeout)
+    def call(self, method: str, request, timeout: float | None = None, watch=None):
+        """One call; watch, when given, is called every WATCH_S while it runs."""
+        if watch is None:
+            return getattr(self.stub, method)(request, timeout=timeout or self.timeout)
+        return self.wait(getattr(self.stub, method).future(request, timeout=timeout or self.timeout), watch)
+
+    @staticmethod
+    def wait(future, watch=None):
+        while True:
+            try:
+                return future.result(timeout=WATCH_S if watch else None)
+            except grpc.FutureTimeoutError:
+                watch()
 
     def create(self, cloud: bytes | None = None, fmt: str = "ply") -> session_pb2.SessionInfo:
         req = session_pb2.CreateSessionRequest()
@@ -49,13 +63,19 @@ class SessionClient:
         k: int = DEFAULT_K,
         category: str = "",
         sketch_seconds: float = 0.0,
+        request_id: str = "",
+        watch=None,
     ) -> session_pb2.SubmitSketchResponse:
+        """request_id: see SubmitSketchRequest (progress() follows the call; resending it after
+        the call stored its iteration answers that iteration). watch(): called now and then
+        while the call runs, from the calling thread (CancellableSessionClient polls progress)."""
         req = session_pb2.SubmitSketchRequest(
             session_id=session_id,
             camera=convert.camera_to_proto(camera),
             k=k,
             category=category,
             sketch_seconds=sketch_seconds,
+            request_id=request_id,
         )
         if png is not None:
             req.sketch.CopyFrom(common_pb2.Image(data=png, format="png"))
@@ -63,7 +83,11 @@ class SessionClient:
             req.strokes.CopyFrom(strokes)
         elif reuse_contours:
             req.reuse_contours = True
-        return self.call("SubmitSketch", req)
+        return self.call("SubmitSketch", req, watch=watch)
+
+    def progress(self, session_id: str, request_id: str, timeout: float = 5.0) -> session_pb2.SubmitProgress:
+        req = session_pb2.GetProgressRequest(session_id=session_id, request_id=request_id)
+        return self.stub.GetProgress(req, timeout=timeout)  # never the job's: Cancel does not stop it
 
     def choose(self, session_id: str, hit_index: int = 0, iteration: int = -1) -> session_pb2.ChooseModelResponse:
         return self.call(

@@ -256,7 +256,7 @@ class MainWindow(QMainWindow):
         ups = QActionGroup(self)
         self.up_actions = {}
         for axis in (AUTO, *UP_AXES):
-            text = "Auto (the cloud's longest principal axis)" if axis == AUTO else f"{axis.upper()} up"
+            text = "Auto (from the cloud's shape and file format)" if axis == AUTO else f"{axis.upper()} up"
             act = a(text, lambda on, axis=axis: on and self.set_up_axis(axis), None, "", True, axis == AUTO)
             ups.addAction(act)
             self.up_actions[axis] = act
@@ -423,10 +423,10 @@ class MainWindow(QMainWindow):
         self.settings.eraser_size = value
 
     def set_up_axis(self, axis: str) -> None:
-        """AUTO: from the cloud's principal axes (again at every import); else that axis, kept."""
+        """AUTO: from the cloud's shape and file format (again at every import); else that axis, kept."""
         self.settings.up_axis = axis
         self.up_actions[axis].setChecked(True)
-        chosen = auto_up_axis(self.canvas.cloud) if axis == AUTO else axis
+        chosen = auto_up_axis(self.canvas.cloud, self.workflow.up_convention) if axis == AUTO else axis
         if chosen != self.canvas.orbit.up_axis:
             self.canvas.set_up_axis(chosen)
             self.statusBar().showMessage(f"Up axis {chosen.upper()}: the view turns about it", 8000)
@@ -604,7 +604,7 @@ class MainWindow(QMainWindow):
         self.canvas.set_model_points(None)
         self.canvas.set_overlay(None, None)
         axis = self.settings.up_axis
-        up = auto_up_axis(points) if axis == AUTO else axis
+        up = auto_up_axis(points, self.workflow.up_convention) if axis == AUTO else axis
         self.canvas.set_orbit(OrbitCamera(up_axis=up))
         self.hit_strip.clear()
         self.hits_label.setText(HITS_LABEL)
@@ -614,7 +614,7 @@ class MainWindow(QMainWindow):
         self._exported = None
         self.act_retrieve.setText("&Retrieve")
         self.statusBar().showMessage(
-            f"Imported {description}; up axis {up.upper()} ({'from its principal axes' if axis == AUTO else 'set'}). "
+            f"Imported {description}; up axis {up.upper()} ({'from its shape and format' if axis == AUTO else 'set'}). "
             "Turn it to a view that shows its shape (1 front, 3 side, 7 top), then sketch",
             10000,
         )

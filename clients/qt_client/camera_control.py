@@ -3,7 +3,7 @@
 Pure maths (no Qt), immutable: every gesture returns a new OrbitCamera, so a view can be kept
 with the sketch drawn at it and compared later. The turntable turns about an up axis, one of the
 six world axes (a scan's "up" is whatever its scanner used: +Y for the services' own models,
-often +Z for scans), chosen by auto_up_axis from the cloud's principal axes or by hand. Azimuth
+often +Z for scans), chosen by auto_up_axis from the cloud's shape and file format, or by hand. Azimuth
 turns about that axis, elevation tilts towards it (up to the pole: the camera's up vector is
 the turntable's own tangent, so a top view never degenerates), roll turns the picture about the
 line of sight. With up +Y, azimuth 0, elevation 0 at the default distance is
@@ -35,7 +35,11 @@ UP_AXES = {
 }
 # Preset views as (azimuth, elevation) about the up axis.
 PRESETS = {"front": (0.0, 0.0), "side": (90.0, 0.0), "top": (0.0, 90.0)}
-AUTO_UP_MIN_RATIO = 1.15  # longest principal spread over the next: below it the cloud has no clear long axis
+# auto_up_axis, tuned on scans of the even-numbered PSB meshes (bench/up_axis.py).
+FLAT_RATIO = 0.35  # smallest principal spread over the next: below it the cloud is clearly flat
+FLOOR_SLAB = 0.03  # the floor: this fraction of the cloud's height above its lowest points
+CONVENTION_MARGIN = 0.1  # floor_support by which another axis must beat the format's convention
+AUTO_UP_MAX_POINTS = 20_000
 
 
 def _wrap(deg: float) -> float:
@@ -48,18 +52,60 @@ def basis(up_axis: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.cross(up, front), up, front
 
 
-def auto_up_axis(points: np.ndarray | None) -> str:
-    """The world axis nearest the cloud's longest principal axis, when it has a clear one (most
-    things a person sketches stand taller than wide: vases, chairs, people, bottles); else +y,
-    the services' convention. The sign cannot be told from the spread: + is taken."""
+def floor_support(points: np.ndarray, up: np.ndarray) -> float:
+    """How well the cloud would stand with `up` up: the area (across `up`) of the points within
+    FLOOR_SLAB of its lowest, over the area of all of it. Legs, a base or a foot span most of
+    an object's footprint; the side of a chair or of an animal lying down spans little of it."""
+    height = points @ up
+    low = np.quantile(height, 0.005)  # not the single lowest point: noise
+    slab = points[height < low + FLOOR_SLAB * np.ptp(height)]
+    return _area_across(slab, up) / max(_area_across(points, up), 1e-12)
+
+
+def _area_across(points: np.ndarray, up: np.ndarray) -> float:
+    from scipy.spatial import ConvexHull, QhullError
+
+    side = np.cross(up, (1.0, 0.0, 0.0) if abs(up[0]) < 0.9 else (0.0, 1.0, 0.0))
+    side /= np.linalg.norm(side)
+    flat = np.c_[points @ side, points @ np.cross(up, side)]
+    if len(flat) < 3:
+        return 0.0
+    try:
+        return float(ConvexHull(flat).volume)  # a 2-D hull's volume is its area
+    except QhullError:  # all on a line
+        return 0.0
+
+
+def auto_up_axis(points: np.ndarray | None, convention: str = "+y") -> str:
+    """The world axis the cloud most likely stands on, of the file's axes (files keep their
+    maker's axes; only the heading about up is arbitrary):
+
+    - clearly flat (smallest principal spread under FLAT_RATIO of the next: aeroplanes, boards,
+      low tables): the axis nearest its thin direction;
+    - else the axis with the widest floor (floor_support, from either end), the format's
+      `convention` (+z for scanner formats, +y for meshes: cloud_io.conventional_up) winning
+      when it stands within CONVENTION_MARGIN of it.
+
+    Principal axes alone do not tell up: a chair is tallest along it, a table and an aeroplane
+    are thinnest, a four-legged animal is neither. Which end is down is not told: + is taken
+    (up axes are + in the formats' conventions). Measured on scans of PSB meshes: BENCHMARKS.md."""
     if points is None or len(points) < 10:
-        return "+y"
+        return convention
     pts = np.asarray(points, dtype=np.float64)
-    values, vectors = np.linalg.eigh(np.cov((pts - pts.mean(axis=0)).T))
+    if len(pts) > AUTO_UP_MAX_POINTS:  # the hulls' cost: a sample tells the shape as well
+        pts = pts[np.random.default_rng(0).choice(len(pts), AUTO_UP_MAX_POINTS, replace=False)]
+    pts = pts - pts.mean(axis=0)
+    values, vectors = np.linalg.eigh(np.cov(pts.T))
     spread = np.sqrt(np.maximum(values, 0.0))  # ascending
-    if spread[1] <= 0 or spread[2] / spread[1] < AUTO_UP_MIN_RATIO:
-        return "+y"
-    return "+" + "xyz"[int(np.argmax(np.abs(vectors[:, 2])))]
+    if spread[1] <= 0:
+        return convention
+    if spread[0] / spread[1] < FLAT_RATIO:
+        return "+" + "xyz"[int(np.argmax(np.abs(vectors[:, 0])))]
+    score = {a: max(floor_support(pts, e), floor_support(pts, -e)) for a, e in zip("xyz", np.eye(3), strict=True)}
+    best = max(score, key=score.__getitem__)
+    if score[convention[1]] >= score[best] - CONVENTION_MARGIN:
+        return convention
+    return "+" + best
 
 
 @dataclass(frozen=True)

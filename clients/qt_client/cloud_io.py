@@ -23,6 +23,15 @@ FILE_FILTER = (
 )
 
 
+# The up axis each format's files usually have: scanners and 3-D printing z-up; meshes (OBJ,
+# OFF, glTF) and PLY (the Stanford scans and models) y-up.
+Z_UP_FORMATS = ("las", "laz", "e57", "pcd", "xyz", "stl")
+
+
+def conventional_up(path: Path) -> str:
+    return "+z" if Path(path).suffix.lower().lstrip(".") in Z_UP_FORMATS else "+y"
+
+
 def _ply_faces(data: bytes) -> int:
     header = data[:4096].split(b"end_header", 1)[0]
     m = re.search(rb"element\s+face\s+(\d+)", header)

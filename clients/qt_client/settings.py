@@ -14,7 +14,7 @@ from .camera_control import UP_AXES
 ORGANISATION, APPLICATION = "cloudsketch", "cloudsketch-qt"
 DEFAULT_SERVER = "127.0.0.1:50050"
 PIN, ASK = "pin", "ask"  # what orbiting with a sketch on the canvas does
-AUTO = "auto"  # the up axis from each cloud's principal axes
+AUTO = "auto"  # the up axis from each cloud's shape and file format (camera_control.auto_up_axis)
 
 
 class Settings:

@@ -67,6 +67,15 @@ def describe_error(exc: BaseException) -> str:
     return plain_words(str(exc)) or type(exc).__name__
 
 
+# The calls whose answer means the session changed on the server.
+CHANGES = frozenset({"CreateSession", "SubmitSketch", "ChooseModel", "ExtractContours", "Revert"})
+
+
+def _succeeded(future) -> bool:
+    """A finished call that answered (not cancelled, no error)."""
+    return future.done() and not future.cancelled() and future.exception() is None
+
+
 class Cancelled(Exception):
     """The job was cancelled before or during a call."""
 
@@ -82,12 +91,12 @@ class Job:
         self.committed = False  # the server has done the job's change: too late to cancel
         self.on_stage = on_stage
 
-    def attach(self, future) -> None:
+    def attach(self, future, method: str = "") -> None:
         with self._lock:
             if self.cancelled:
                 future.cancel()
                 raise Cancelled(self.label)
-            self._futures.append(future)
+            self._futures.append((future, method))
 
     def commit(self) -> None:
         with self._lock:
@@ -96,14 +105,21 @@ class Job:
             self.committed = True
 
     def cancel(self) -> bool:
-        """False when the job has committed: it then runs to its end, and its result is shown."""
+        """False when the job has committed: it then runs to its end, and its result is shown.
+
+        A job's calls run one after another, so its last call is the one in flight, or one whose
+        answer has just come back; when that answer is a change the server made (CHANGES) and
+        the job has not reached committed() yet, the change is done all the same: too late."""
         with self._lock:
             if self.committed:
                 return False
             self.cancelled = True
             futures, self._futures = self._futures, []
-        for f in futures:
-            f.cancel()
+        for i, (future, method) in enumerate(futures):
+            if not future.cancel() and i == len(futures) - 1 and method in CHANGES and _succeeded(future):
+                with self._lock:
+                    self.cancelled, self.committed = False, True
+                return False
         return True
 
 
@@ -126,13 +142,13 @@ def stage(text: str) -> None:
 class CancellableSessionClient(SessionClient):
     """SessionClient whose calls are futures owned by the job running in this thread."""
 
-    def call(self, method: str, request, timeout: float | None = None):
+    def call(self, method: str, request, timeout: float | None = None, watch=None):
         future = getattr(self.stub, method).future(request, timeout=timeout or self.timeout)
         job = getattr(_local, "job", None)
         if job is not None:
-            job.attach(future)
+            job.attach(future, method)
         try:
-            return future.result()
+            return self.wait(future, watch)
         except grpc.FutureCancelledError:
             raise Cancelled(method) from None
 
@@ -179,6 +195,7 @@ class Runner(QObject):
         self._signals.stage.connect(self._on_stage)
         self._job: Job | None = None
         self._callbacks: dict[int, tuple] = {}
+        self._on_cancel: dict[int, Callable | None] = {}
 
     @property
     def busy(self) -> bool:
@@ -188,14 +205,23 @@ class Runner(QObject):
     def label(self) -> str:
         return self._job.label if self._job else ""
 
-    def start(self, label: str, fn: Callable, on_done: Callable, on_error: Callable | None = None) -> Job | None:
-        """Runs fn() in the pool; on_done(result) / on_error(message) run in the UI thread.
+    def start(
+        self,
+        label: str,
+        fn: Callable,
+        on_done: Callable,
+        on_error: Callable | None = None,
+        on_cancel: Callable | None = None,
+    ) -> Job | None:
+        """Runs fn() in the pool; on_done(result) / on_error(message) run in the UI thread, and
+        on_cancel() there after a Cancel that stopped the job (the Runner is free again by then).
         Refuses (returns None) while another job runs: the actions are disabled then anyway."""
         if self._job is not None:
             return None
         job = Job(label, self._signals.stage.emit)
         self._job = job
         self._callbacks[job.id] = (on_done, on_error)
+        self._on_cancel[job.id] = on_cancel
         self.busy_changed.emit(True, label)
         self.pool.start(_Task(job, fn, self._signals))
         return job
@@ -207,10 +233,14 @@ class Runner(QObject):
         if not job.cancel():
             self.too_late.emit(job.label)
             return
+        on_cancel = self._on_cancel.get(job.id)
         self._finish(job)
         self.cancelled.emit(job.label)
+        if on_cancel is not None:
+            on_cancel()
 
     def _finish(self, job: Job):
+        self._on_cancel.pop(job.id, None)
         callbacks = self._callbacks.pop(job.id, (None, None))
         if self._job is job:
             self._job = None

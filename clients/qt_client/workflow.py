@@ -10,22 +10,80 @@ as signals in the UI thread; a failed step changes nothing here (and never touch
 
 from __future__ import annotations
 
+import time
+import uuid
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import grpc
 import numpy as np
 from PySide6.QtCore import QObject, Signal
 
+from cloudsketch.v1 import session_pb2
 from services.core import convert, formats
+from services.core.camera import Camera
 from services.core.geometry import Normalization
 
 from .camera_control import OrbitCamera
-from .cloud_io import load_points
+from .cloud_io import conventional_up, load_points
 from .sketch_layer import SketchState, SketchView, strokes_from_proto
 from .workers import Runner, committed, stage
 
 MODEL_POINTS = 20000  # surface samples of the aligned model drawn at views the overlay does not cover
 EXPORT_FORMATS = ("obj", "ply", "glb")
+
+
+# The server's stages of a SubmitSketch (services/session/progress.py), for the busy bar.
+STAGE_WORDS = {
+    "search": "searching the index",
+    "rerank": "aligning the top hits to the cloud (ICP)",
+    "thumbnails": "rendering the thumbnails",
+    "store": "storing the iteration",
+}
+SETTLE_S = 60.0  # the longest a cancelled retrieve's server side is waited for
+UNSEEN_S = 3.0  # a call the server has no record of this long after Cancel never started there
+
+
+def stage_words(progress) -> str:
+    words = STAGE_WORDS.get(progress.stage, progress.stage)
+    return f"server: {words} (step {progress.stage_index} of {progress.stage_count}, {progress.elapsed_s:.1f} s)"
+
+
+class StageWatch:
+    """A watched call's watch(): polls GetProgress and names the server's stage on the busy bar.
+    Polling is best effort: a server without GetProgress, or a slow answer, leaves the bar as it is."""
+
+    def __init__(self, client, session_id: str, request_id: str):
+        self.client, self.session_id, self.request_id = client, session_id, request_id
+        self.working = True
+
+    def __call__(self) -> None:
+        if not self.working:
+            return
+        try:
+            progress = self.client.progress(self.session_id, self.request_id, timeout=2.0)
+        except grpc.RpcError as exc:
+            self.working = exc.code() not in (grpc.StatusCode.UNIMPLEMENTED, grpc.StatusCode.PERMISSION_DENIED)
+            return
+        if progress.state == session_pb2.SubmitProgress.RUNNING and progress.stage:
+            stage(stage_words(progress))
+
+
+def settled_state(client, session_id: str, request_id: str, limit_s: float = SETTLE_S) -> int:
+    """The call's state once it is no longer RUNNING (job thread; polls GetProgress): STORED or
+    ENDED, ENDED too when the server has no record of it UNSEEN_S after being asked (the call never
+    reached its handler), or when it still runs after limit_s."""
+    start = time.monotonic()
+    while time.monotonic() - start < limit_s:
+        try:
+            progress = client.progress(session_id, request_id)
+            if progress.state != session_pb2.SubmitProgress.RUNNING:
+                return progress.state
+        except grpc.RpcError as exc:
+            if exc.code() != grpc.StatusCode.NOT_FOUND or time.monotonic() - start > UNSEEN_S:
+                return session_pb2.SubmitProgress.ENDED
+        time.sleep(0.2)
+    return session_pb2.SubmitProgress.ENDED
 
 
 @dataclass(frozen=True)
@@ -49,11 +107,13 @@ class Workflow(QObject):
     contours_ready = Signal(object, object)  # [Stroke], SketchView
     iterations_ready = Signal(object)  # ListIterationsResponse
     exported = Signal(str, str)  # path, model id
+    settled = Signal(int)  # a cancelled retrieve had stored this iteration after all: it is shown
 
     def __init__(self, runner: Runner, client, mesh_samples: int = 5000, k: int = 10, parent=None):
         super().__init__(parent)
         self.runner, self.client, self.mesh_samples, self.k = runner, client, mesh_samples, k
         self.up_axis = "+y"  # the canvas's: a view read back from the server turns about it too
+        self.up_convention = "+y"  # the imported file format's usual up axis (auto_up_axis's prior)
         self.reset()
 
     def reset(self) -> None:
@@ -118,6 +178,7 @@ class Workflow(QObject):
         def done(result):
             points, description, info = result
             self.reset()
+            self.up_convention = conventional_up(path)
             self.session_id = info.session_id
             self.norm = Normalization(
                 center=tuple(convert.vec3_from_proto(info.cloud_center).tolist()), scale=info.cloud_scale
@@ -131,6 +192,8 @@ class Workflow(QObject):
         self, view: SketchView, strokes, sketch_seconds: float = 0.0, state: SketchState | None = None
     ) -> bool:
         client, sid = self.client, self.session_id
+        request_id = uuid.uuid4().hex  # names the call to GetProgress, and makes resending it safe
+        started = {}
 
         def job():
             info = None
@@ -139,14 +202,16 @@ class Workflow(QObject):
                 stage("creating a retrieval-only session")
                 info = client.create()
                 session = info.session_id
-            # One call does it all on the server; the stages it goes through, in order.
-            stage(
-                "server: searching the index, then aligning the top hits to the cloud (ICP) and rendering thumbnails"
-                if sid is not None
-                else "server: searching the index, then rendering thumbnails"
-            )
+            started["session"] = session
+            stage("server: receiving the sketch")
             resp = client.submit_sketch(
-                session, view.camera(), strokes=strokes, k=self.k, sketch_seconds=sketch_seconds
+                session,
+                view.camera(),
+                strokes=strokes,
+                k=self.k,
+                sketch_seconds=sketch_seconds,
+                request_id=request_id,
+                watch=StageWatch(client, session, request_id),
             )
             committed()  # the iteration is stored: show it, whatever Cancel says now
             stage("reading the history")
@@ -165,7 +230,30 @@ class Workflow(QObject):
             self.hits_ready.emit(resp.iteration, list(resp.hits))
             self.iterations_ready.emit(iterations)
 
-        return self._start("Retrieving", job, done)
+        def cancelled():  # the server may have stored it while Cancel was on its way: ask it
+            if "session" in started:
+                self._settle(client, started["session"], request_id, done)
+
+        return self.runner.start("Retrieving", job, done, on_cancel=cancelled) is not None
+
+    def _settle(self, client, session: str, request_id: str, done) -> None:
+        """After a cancelled retrieve: wait for the server's word on it; when it stored the
+        iteration after all, its answer (resent by request_id: no second search) is shown."""
+
+        def job():
+            stage("server: did the cancelled retrieve store an iteration?")
+            if settled_state(client, session, request_id) != session_pb2.SubmitProgress.STORED:
+                return None
+            stage("server: it did; fetching its hits")
+            resp = client.submit_sketch(session, Camera(), request_id=request_id)
+            return None, resp, client.iterations(session)
+
+        def shown(result):
+            if result is not None:
+                done(result)
+                self.settled.emit(result[1].iteration)
+
+        self.runner.start("Checking the cancelled retrieve", job, shown)
 
     def choose(self, hit_index: int) -> bool:
         client, sid, norm = self.client, self.session_id, self.norm
@@ -236,8 +324,6 @@ class Workflow(QObject):
             self.current = iteration
             record = iterations.iterations[iteration]
             if iteration not in self.hits:  # an iteration from before this window: no thumbnails
-                from cloudsketch.v1 import session_pb2
-
                 self.hits[iteration] = [session_pb2.HitWithThumbnail(hit=h) for h in record.hits]
             self.hits_ready.emit(iteration, self.hits[iteration])
             old = self.alignments.get(iteration)

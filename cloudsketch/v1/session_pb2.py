@@ -26,7 +26,7 @@ from cloudsketch.v1 import common_pb2 as cloudsketch_dot_v1_dot_common__pb2
 from cloudsketch.v1 import retrieval_pb2 as cloudsketch_dot_v1_dot_retrieval__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1c\x63loudsketch/v1/session.proto\x12\x0e\x63loudsketch.v1\x1a\x1b\x63loudsketch/v1/common.proto\x1a\x1e\x63loudsketch/v1/retrieval.proto\"A\n\x14\x43reateSessionRequest\x12)\n\x05\x63loud\x18\x01 \x01(\x0b\x32\x1a.cloudsketch.v1.PointCloud\"\xed\x01\n\x0bSessionInfo\x12\x12\n\nsession_id\x18\x01 \x01(\t\x12\x14\n\x0c\x63loud_points\x18\x02 \x01(\r\x12*\n\x0c\x63loud_center\x18\x03 \x01(\x0b\x32\x14.cloudsketch.v1.Vec3\x12\x13\n\x0b\x63loud_scale\x18\x04 \x01(\x01\x12\x12\n\niterations\x18\x05 \x01(\r\x12\x19\n\x11\x63urrent_iteration\x18\x06 \x01(\x05\x12\x18\n\x10\x63urrent_model_id\x18\x07 \x01(\t\x12\x14\n\x0c\x63reated_unix\x18\x08 \x01(\x01\x12\x14\n\x0c\x65xpires_unix\x18\t \x01(\x01\"\'\n\x11GetSessionRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\"\x80\x02\n\x13SubmitSketchRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\x12\'\n\x06sketch\x18\x02 \x01(\x0b\x32\x15.cloudsketch.v1.ImageH\x00\x12*\n\x07strokes\x18\x03 \x01(\x0b\x32\x17.cloudsketch.v1.StrokesH\x00\x12\x18\n\x0ereuse_contours\x18\x04 \x01(\x08H\x00\x12&\n\x06\x63\x61mera\x18\x05 \x01(\x0b\x32\x16.cloudsketch.v1.Camera\x12\t\n\x01k\x18\x06 \x01(\r\x12\x10\n\x08\x63\x61tegory\x18\x07 \x01(\t\x12\x16\n\x0esketch_seconds\x18\x08 \x01(\x01\x42\t\n\x07\x64rawing\"\x86\x01\n\x10HitWithThumbnail\x12 \n\x03hit\x18\x01 \x01(\x0b\x32\x13.cloudsketch.v1.Hit\x12(\n\tthumbnail\x18\x02 \x01(\x0b\x32\x15.cloudsketch.v1.Image\x12\x11\n\tfit_error\x18\x03 \x01(\x01\x12\x13\n\x0b\x66used_score\x18\x04 \x01(\x01\"Y\n\x14SubmitSketchResponse\x12\x11\n\titeration\x18\x01 \x01(\x05\x12.\n\x04hits\x18\x02 \x03(\x0b\x32 .cloudsketch.v1.HitWithThumbnail\"N\n\x12\x43hooseModelRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\x12\x11\n\titeration\x18\x02 \x01(\x05\x12\x11\n\thit_index\x18\x03 \x01(\r\"\xe4\x01\n\x13\x43hooseModelResponse\x12\x11\n\titeration\x18\x01 \x01(\x05\x12\x10\n\x08model_id\x18\x02 \x01(\t\x12%\n\x04pose\x18\x03 \x01(\x0b\x32\x17.cloudsketch.v1.Matrix4\x12\x0f\n\x07\x66itness\x18\x04 \x01(\x01\x12\x13\n\x0binlier_rmse\x18\x05 \x01(\x01\x12-\n\x0eoverlay_before\x18\x06 \x01(\x0b\x32\x15.cloudsketch.v1.Image\x12,\n\roverlay_after\x18\x07 \x01(\x0b\x32\x15.cloudsketch.v1.Image\"T\n\x16SessionContoursRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\x12&\n\x06\x63\x61mera\x18\x02 \x01(\x0b\x32\x16.cloudsketch.v1.Camera\"i\n\x17SessionContoursResponse\x12$\n\x05image\x18\x01 \x01(\x0b\x32\x15.cloudsketch.v1.Image\x12(\n\x07strokes\x18\x02 \x01(\x0b\x32\x17.cloudsketch.v1.Strokes\"6\n\rRevertRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\x12\x11\n\titeration\x18\x02 \x01(\x05\"+\n\x15ListIterationsRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\"\x84\x03\n\x0fIterationRecord\x12\r\n\x05index\x18\x01 \x01(\x05\x12&\n\x06\x63\x61mera\x18\x02 \x01(\x0b\x32\x16.cloudsketch.v1.Camera\x12!\n\x04hits\x18\x03 \x03(\x0b\x32\x13.cloudsketch.v1.Hit\x12\x17\n\x0f\x63hosen_model_id\x18\x04 \x01(\t\x12\x14\n\x0c\x63hosen_score\x18\x05 \x01(\x02\x12%\n\x04pose\x18\x06 \x01(\x0b\x32\x17.cloudsketch.v1.Matrix4\x12\x0f\n\x07\x66itness\x18\x07 \x01(\x01\x12\x13\n\x0binlier_rmse\x18\x08 \x01(\x01\x12\x16\n\x0esketch_seconds\x18\t \x01(\x01\x12=\n\x07timings\x18\n \x03(\x0b\x32,.cloudsketch.v1.IterationRecord.TimingsEntry\x12\x14\n\x0chas_contours\x18\x0b \x01(\x08\x1a.\n\x0cTimingsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\"h\n\x16ListIterationsResponse\x12\x33\n\niterations\x18\x01 \x03(\x0b\x32\x1f.cloudsketch.v1.IterationRecord\x12\x19\n\x11\x63urrent_iteration\x18\x02 \x01(\x05\"3\n\rExportRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\x12\x0e\n\x06\x66ormat\x18\x02 \x01(\t\"F\n\x0e\x45xportResponse\x12\"\n\x04mesh\x18\x01 \x01(\x0b\x32\x14.cloudsketch.v1.Mesh\x12\x10\n\x08model_id\x18\x02 \x01(\t\"*\n\x14\x44\x65leteSessionRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\"\x17\n\x15\x44\x65leteSessionResponse2\x90\x06\n\x07Session\x12R\n\rCreateSession\x12$.cloudsketch.v1.CreateSessionRequest\x1a\x1b.cloudsketch.v1.SessionInfo\x12L\n\nGetSession\x12!.cloudsketch.v1.GetSessionRequest\x1a\x1b.cloudsketch.v1.SessionInfo\x12Y\n\x0cSubmitSketch\x12#.cloudsketch.v1.SubmitSketchRequest\x1a$.cloudsketch.v1.SubmitSketchResponse\x12V\n\x0b\x43hooseModel\x12\".cloudsketch.v1.ChooseModelRequest\x1a#.cloudsketch.v1.ChooseModelResponse\x12\x62\n\x0f\x45xtractContours\x12&.cloudsketch.v1.SessionContoursRequest\x1a\'.cloudsketch.v1.SessionContoursResponse\x12\x44\n\x06Revert\x12\x1d.cloudsketch.v1.RevertRequest\x1a\x1b.cloudsketch.v1.SessionInfo\x12_\n\x0eListIterations\x12%.cloudsketch.v1.ListIterationsRequest\x1a&.cloudsketch.v1.ListIterationsResponse\x12G\n\x06\x45xport\x12\x1d.cloudsketch.v1.ExportRequest\x1a\x1e.cloudsketch.v1.ExportResponse\x12\\\n\rDeleteSession\x12$.cloudsketch.v1.DeleteSessionRequest\x1a%.cloudsketch.v1.DeleteSessionResponseb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1c\x63loudsketch/v1/session.proto\x12\x0e\x63loudsketch.v1\x1a\x1b\x63loudsketch/v1/common.proto\x1a\x1e\x63loudsketch/v1/retrieval.proto\"A\n\x14\x43reateSessionRequest\x12)\n\x05\x63loud\x18\x01 \x01(\x0b\x32\x1a.cloudsketch.v1.PointCloud\"\xed\x01\n\x0bSessionInfo\x12\x12\n\nsession_id\x18\x01 \x01(\t\x12\x14\n\x0c\x63loud_points\x18\x02 \x01(\r\x12*\n\x0c\x63loud_center\x18\x03 \x01(\x0b\x32\x14.cloudsketch.v1.Vec3\x12\x13\n\x0b\x63loud_scale\x18\x04 \x01(\x01\x12\x12\n\niterations\x18\x05 \x01(\r\x12\x19\n\x11\x63urrent_iteration\x18\x06 \x01(\x05\x12\x18\n\x10\x63urrent_model_id\x18\x07 \x01(\t\x12\x14\n\x0c\x63reated_unix\x18\x08 \x01(\x01\x12\x14\n\x0c\x65xpires_unix\x18\t \x01(\x01\"\'\n\x11GetSessionRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\"\x94\x02\n\x13SubmitSketchRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\x12\'\n\x06sketch\x18\x02 \x01(\x0b\x32\x15.cloudsketch.v1.ImageH\x00\x12*\n\x07strokes\x18\x03 \x01(\x0b\x32\x17.cloudsketch.v1.StrokesH\x00\x12\x18\n\x0ereuse_contours\x18\x04 \x01(\x08H\x00\x12&\n\x06\x63\x61mera\x18\x05 \x01(\x0b\x32\x16.cloudsketch.v1.Camera\x12\t\n\x01k\x18\x06 \x01(\r\x12\x10\n\x08\x63\x61tegory\x18\x07 \x01(\t\x12\x16\n\x0esketch_seconds\x18\x08 \x01(\x01\x12\x12\n\nrequest_id\x18\t \x01(\tB\t\n\x07\x64rawing\"\x86\x01\n\x10HitWithThumbnail\x12 \n\x03hit\x18\x01 \x01(\x0b\x32\x13.cloudsketch.v1.Hit\x12(\n\tthumbnail\x18\x02 \x01(\x0b\x32\x15.cloudsketch.v1.Image\x12\x11\n\tfit_error\x18\x03 \x01(\x01\x12\x13\n\x0b\x66used_score\x18\x04 \x01(\x01\"Y\n\x14SubmitSketchResponse\x12\x11\n\titeration\x18\x01 \x01(\x05\x12.\n\x04hits\x18\x02 \x03(\x0b\x32 .cloudsketch.v1.HitWithThumbnail\"<\n\x12GetProgressRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\x12\x12\n\nrequest_id\x18\x02 \x01(\t\"\x8c\x02\n\x0eSubmitProgress\x12\x12\n\nrequest_id\x18\x01 \x01(\t\x12\x33\n\x05state\x18\x02 \x01(\x0e\x32$.cloudsketch.v1.SubmitProgress.State\x12\r\n\x05stage\x18\x03 \x01(\t\x12\x13\n\x0bstage_index\x18\x04 \x01(\r\x12\x13\n\x0bstage_count\x18\x05 \x01(\r\x12\x11\n\titeration\x18\x06 \x01(\x05\x12\x11\n\telapsed_s\x18\x07 \x01(\x01\x12\x0e\n\x06\x64\x65tail\x18\x08 \x01(\t\"B\n\x05State\x12\x15\n\x11STATE_UNSPECIFIED\x10\x00\x12\x0b\n\x07RUNNING\x10\x01\x12\n\n\x06STORED\x10\x02\x12\t\n\x05\x45NDED\x10\x03\"N\n\x12\x43hooseModelRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\x12\x11\n\titeration\x18\x02 \x01(\x05\x12\x11\n\thit_index\x18\x03 \x01(\r\"\xe4\x01\n\x13\x43hooseModelResponse\x12\x11\n\titeration\x18\x01 \x01(\x05\x12\x10\n\x08model_id\x18\x02 \x01(\t\x12%\n\x04pose\x18\x03 \x01(\x0b\x32\x17.cloudsketch.v1.Matrix4\x12\x0f\n\x07\x66itness\x18\x04 \x01(\x01\x12\x13\n\x0binlier_rmse\x18\x05 \x01(\x01\x12-\n\x0eoverlay_before\x18\x06 \x01(\x0b\x32\x15.cloudsketch.v1.Image\x12,\n\roverlay_after\x18\x07 \x01(\x0b\x32\x15.cloudsketch.v1.Image\"T\n\x16SessionContoursRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\x12&\n\x06\x63\x61mera\x18\x02 \x01(\x0b\x32\x16.cloudsketch.v1.Camera\"i\n\x17SessionContoursResponse\x12$\n\x05image\x18\x01 \x01(\x0b\x32\x15.cloudsketch.v1.Image\x12(\n\x07strokes\x18\x02 \x01(\x0b\x32\x17.cloudsketch.v1.Strokes\"6\n\rRevertRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\x12\x11\n\titeration\x18\x02 \x01(\x05\"+\n\x15ListIterationsRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\"\x84\x03\n\x0fIterationRecord\x12\r\n\x05index\x18\x01 \x01(\x05\x12&\n\x06\x63\x61mera\x18\x02 \x01(\x0b\x32\x16.cloudsketch.v1.Camera\x12!\n\x04hits\x18\x03 \x03(\x0b\x32\x13.cloudsketch.v1.Hit\x12\x17\n\x0f\x63hosen_model_id\x18\x04 \x01(\t\x12\x14\n\x0c\x63hosen_score\x18\x05 \x01(\x02\x12%\n\x04pose\x18\x06 \x01(\x0b\x32\x17.cloudsketch.v1.Matrix4\x12\x0f\n\x07\x66itness\x18\x07 \x01(\x01\x12\x13\n\x0binlier_rmse\x18\x08 \x01(\x01\x12\x16\n\x0esketch_seconds\x18\t \x01(\x01\x12=\n\x07timings\x18\n \x03(\x0b\x32,.cloudsketch.v1.IterationRecord.TimingsEntry\x12\x14\n\x0chas_contours\x18\x0b \x01(\x08\x1a.\n\x0cTimingsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\"h\n\x16ListIterationsResponse\x12\x33\n\niterations\x18\x01 \x03(\x0b\x32\x1f.cloudsketch.v1.IterationRecord\x12\x19\n\x11\x63urrent_iteration\x18\x02 \x01(\x05\"3\n\rExportRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\x12\x0e\n\x06\x66ormat\x18\x02 \x01(\t\"F\n\x0e\x45xportResponse\x12\"\n\x04mesh\x18\x01 \x01(\x0b\x32\x14.cloudsketch.v1.Mesh\x12\x10\n\x08model_id\x18\x02 \x01(\t\"*\n\x14\x44\x65leteSessionRequest\x12\x12\n\nsession_id\x18\x01 \x01(\t\"\x17\n\x15\x44\x65leteSessionResponse2\xe3\x06\n\x07Session\x12R\n\rCreateSession\x12$.cloudsketch.v1.CreateSessionRequest\x1a\x1b.cloudsketch.v1.SessionInfo\x12L\n\nGetSession\x12!.cloudsketch.v1.GetSessionRequest\x1a\x1b.cloudsketch.v1.SessionInfo\x12Y\n\x0cSubmitSketch\x12#.cloudsketch.v1.SubmitSketchRequest\x1a$.cloudsketch.v1.SubmitSketchResponse\x12Q\n\x0bGetProgress\x12\".cloudsketch.v1.GetProgressRequest\x1a\x1e.cloudsketch.v1.SubmitProgress\x12V\n\x0b\x43hooseModel\x12\".cloudsketch.v1.ChooseModelRequest\x1a#.cloudsketch.v1.ChooseModelResponse\x12\x62\n\x0f\x45xtractContours\x12&.cloudsketch.v1.SessionContoursRequest\x1a\'.cloudsketch.v1.SessionContoursResponse\x12\x44\n\x06Revert\x12\x1d.cloudsketch.v1.RevertRequest\x1a\x1b.cloudsketch.v1.SessionInfo\x12_\n\x0eListIterations\x12%.cloudsketch.v1.ListIterationsRequest\x1a&.cloudsketch.v1.ListIterationsResponse\x12G\n\x06\x45xport\x12\x1d.cloudsketch.v1.ExportRequest\x1a\x1e.cloudsketch.v1.ExportResponse\x12\\\n\rDeleteSession\x12$.cloudsketch.v1.DeleteSessionRequest\x1a%.cloudsketch.v1.DeleteSessionResponseb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -42,37 +42,43 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_GETSESSIONREQUEST']._serialized_start=416
   _globals['_GETSESSIONREQUEST']._serialized_end=455
   _globals['_SUBMITSKETCHREQUEST']._serialized_start=458
-  _globals['_SUBMITSKETCHREQUEST']._serialized_end=714
-  _globals['_HITWITHTHUMBNAIL']._serialized_start=717
-  _globals['_HITWITHTHUMBNAIL']._serialized_end=851
-  _globals['_SUBMITSKETCHRESPONSE']._serialized_start=853
-  _globals['_SUBMITSKETCHRESPONSE']._serialized_end=942
-  _globals['_CHOOSEMODELREQUEST']._serialized_start=944
-  _globals['_CHOOSEMODELREQUEST']._serialized_end=1022
-  _globals['_CHOOSEMODELRESPONSE']._serialized_start=1025
-  _globals['_CHOOSEMODELRESPONSE']._serialized_end=1253
-  _globals['_SESSIONCONTOURSREQUEST']._serialized_start=1255
-  _globals['_SESSIONCONTOURSREQUEST']._serialized_end=1339
-  _globals['_SESSIONCONTOURSRESPONSE']._serialized_start=1341
-  _globals['_SESSIONCONTOURSRESPONSE']._serialized_end=1446
-  _globals['_REVERTREQUEST']._serialized_start=1448
-  _globals['_REVERTREQUEST']._serialized_end=1502
-  _globals['_LISTITERATIONSREQUEST']._serialized_start=1504
-  _globals['_LISTITERATIONSREQUEST']._serialized_end=1547
-  _globals['_ITERATIONRECORD']._serialized_start=1550
-  _globals['_ITERATIONRECORD']._serialized_end=1938
-  _globals['_ITERATIONRECORD_TIMINGSENTRY']._serialized_start=1892
-  _globals['_ITERATIONRECORD_TIMINGSENTRY']._serialized_end=1938
-  _globals['_LISTITERATIONSRESPONSE']._serialized_start=1940
-  _globals['_LISTITERATIONSRESPONSE']._serialized_end=2044
-  _globals['_EXPORTREQUEST']._serialized_start=2046
-  _globals['_EXPORTREQUEST']._serialized_end=2097
-  _globals['_EXPORTRESPONSE']._serialized_start=2099
-  _globals['_EXPORTRESPONSE']._serialized_end=2169
-  _globals['_DELETESESSIONREQUEST']._serialized_start=2171
-  _globals['_DELETESESSIONREQUEST']._serialized_end=2213
-  _globals['_DELETESESSIONRESPONSE']._serialized_start=2215
-  _globals['_DELETESESSIONRESPONSE']._serialized_end=2238
-  _globals['_SESSION']._serialized_start=2241
-  _globals['_SESSION']._serialized_end=3025
+  _globals['_SUBMITSKETCHREQUEST']._serialized_end=734
+  _globals['_HITWITHTHUMBNAIL']._serialized_start=737
+  _globals['_HITWITHTHUMBNAIL']._serialized_end=871
+  _globals['_SUBMITSKETCHRESPONSE']._serialized_start=873
+  _globals['_SUBMITSKETCHRESPONSE']._serialized_end=962
+  _globals['_GETPROGRESSREQUEST']._serialized_start=964
+  _globals['_GETPROGRESSREQUEST']._serialized_end=1024
+  _globals['_SUBMITPROGRESS']._serialized_start=1027
+  _globals['_SUBMITPROGRESS']._serialized_end=1295
+  _globals['_SUBMITPROGRESS_STATE']._serialized_start=1229
+  _globals['_SUBMITPROGRESS_STATE']._serialized_end=1295
+  _globals['_CHOOSEMODELREQUEST']._serialized_start=1297
+  _globals['_CHOOSEMODELREQUEST']._serialized_end=1375
+  _globals['_CHOOSEMODELRESPONSE']._serialized_start=1378
+  _globals['_CHOOSEMODELRESPONSE']._serialized_end=1606
+  _globals['_SESSIONCONTOURSREQUEST']._serialized_start=1608
+  _globals['_SESSIONCONTOURSREQUEST']._serialized_end=1692
+  _globals['_SESSIONCONTOURSRESPONSE']._serialized_start=1694
+  _globals['_SESSIONCONTOURSRESPONSE']._serialized_end=1799
+  _globals['_REVERTREQUEST']._serialized_start=1801
+  _globals['_REVERTREQUEST']._serialized_end=1855
+  _globals['_LISTITERATIONSREQUEST']._serialized_start=1857
+  _globals['_LISTITERATIONSREQUEST']._serialized_end=1900
+  _globals['_ITERATIONRECORD']._serialized_start=1903
+  _globals['_ITERATIONRECORD']._serialized_end=2291
+  _globals['_ITERATIONRECORD_TIMINGSENTRY']._serialized_start=2245
+  _globals['_ITERATIONRECORD_TIMINGSENTRY']._serialized_end=2291
+  _globals['_LISTITERATIONSRESPONSE']._serialized_start=2293
+  _globals['_LISTITERATIONSRESPONSE']._serialized_end=2397
+  _globals['_EXPORTREQUEST']._serialized_start=2399
+  _globals['_EXPORTREQUEST']._serialized_end=2450
+  _globals['_EXPORTRESPONSE']._serialized_start=2452
+  _globals['_EXPORTRESPONSE']._serialized_end=2522
+  _globals['_DELETESESSIONREQUEST']._serialized_start=2524
+  _globals['_DELETESESSIONREQUEST']._serialized_end=2566
+  _globals['_DELETESESSIONRESPONSE']._serialized_start=2568
+  _globals['_DELETESESSIONRESPONSE']._serialized_end=2591
+  _globals['_SESSION']._serialized_start=2594
+  _globals['_SESSION']._serialized_end=3461
 # @@protoc_insertion_point(module_scope)

@@ -1,6 +1,7 @@
 from cloudsketch.v1 import common_pb2 as _common_pb2
 from cloudsketch.v1 import retrieval_pb2 as _retrieval_pb2
 from google.protobuf.internal import containers as _containers
+from google.protobuf.internal import enum_type_wrapper as _enum_type_wrapper
 from google.protobuf import descriptor as _descriptor
 from google.protobuf import message as _message
 from collections.abc import Iterable as _Iterable, Mapping as _Mapping
@@ -43,7 +44,7 @@ class GetSessionRequest(_message.Message):
     def __init__(self, session_id: _Optional[str] = ...) -> None: ...
 
 class SubmitSketchRequest(_message.Message):
-    __slots__ = ("session_id", "sketch", "strokes", "reuse_contours", "camera", "k", "category", "sketch_seconds")
+    __slots__ = ("session_id", "sketch", "strokes", "reuse_contours", "camera", "k", "category", "sketch_seconds", "request_id")
     SESSION_ID_FIELD_NUMBER: _ClassVar[int]
     SKETCH_FIELD_NUMBER: _ClassVar[int]
     STROKES_FIELD_NUMBER: _ClassVar[int]
@@ -52,6 +53,7 @@ class SubmitSketchRequest(_message.Message):
     K_FIELD_NUMBER: _ClassVar[int]
     CATEGORY_FIELD_NUMBER: _ClassVar[int]
     SKETCH_SECONDS_FIELD_NUMBER: _ClassVar[int]
+    REQUEST_ID_FIELD_NUMBER: _ClassVar[int]
     session_id: str
     sketch: _common_pb2.Image
     strokes: _common_pb2.Strokes
@@ -60,7 +62,8 @@ class SubmitSketchRequest(_message.Message):
     k: int
     category: str
     sketch_seconds: float
-    def __init__(self, session_id: _Optional[str] = ..., sketch: _Optional[_Union[_common_pb2.Image, _Mapping]] = ..., strokes: _Optional[_Union[_common_pb2.Strokes, _Mapping]] = ..., reuse_contours: _Optional[bool] = ..., camera: _Optional[_Union[_common_pb2.Camera, _Mapping]] = ..., k: _Optional[int] = ..., category: _Optional[str] = ..., sketch_seconds: _Optional[float] = ...) -> None: ...
+    request_id: str
+    def __init__(self, session_id: _Optional[str] = ..., sketch: _Optional[_Union[_common_pb2.Image, _Mapping]] = ..., strokes: _Optional[_Union[_common_pb2.Strokes, _Mapping]] = ..., reuse_contours: _Optional[bool] = ..., camera: _Optional[_Union[_common_pb2.Camera, _Mapping]] = ..., k: _Optional[int] = ..., category: _Optional[str] = ..., sketch_seconds: _Optional[float] = ..., request_id: _Optional[str] = ...) -> None: ...
 
 class HitWithThumbnail(_message.Message):
     __slots__ = ("hit", "thumbnail", "fit_error", "fused_score")
@@ -81,6 +84,44 @@ class SubmitSketchResponse(_message.Message):
     iteration: int
     hits: _containers.RepeatedCompositeFieldContainer[HitWithThumbnail]
     def __init__(self, iteration: _Optional[int] = ..., hits: _Optional[_Iterable[_Union[HitWithThumbnail, _Mapping]]] = ...) -> None: ...
+
+class GetProgressRequest(_message.Message):
+    __slots__ = ("session_id", "request_id")
+    SESSION_ID_FIELD_NUMBER: _ClassVar[int]
+    REQUEST_ID_FIELD_NUMBER: _ClassVar[int]
+    session_id: str
+    request_id: str
+    def __init__(self, session_id: _Optional[str] = ..., request_id: _Optional[str] = ...) -> None: ...
+
+class SubmitProgress(_message.Message):
+    __slots__ = ("request_id", "state", "stage", "stage_index", "stage_count", "iteration", "elapsed_s", "detail")
+    class State(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+        __slots__ = ()
+        STATE_UNSPECIFIED: _ClassVar[SubmitProgress.State]
+        RUNNING: _ClassVar[SubmitProgress.State]
+        STORED: _ClassVar[SubmitProgress.State]
+        ENDED: _ClassVar[SubmitProgress.State]
+    STATE_UNSPECIFIED: SubmitProgress.State
+    RUNNING: SubmitProgress.State
+    STORED: SubmitProgress.State
+    ENDED: SubmitProgress.State
+    REQUEST_ID_FIELD_NUMBER: _ClassVar[int]
+    STATE_FIELD_NUMBER: _ClassVar[int]
+    STAGE_FIELD_NUMBER: _ClassVar[int]
+    STAGE_INDEX_FIELD_NUMBER: _ClassVar[int]
+    STAGE_COUNT_FIELD_NUMBER: _ClassVar[int]
+    ITERATION_FIELD_NUMBER: _ClassVar[int]
+    ELAPSED_S_FIELD_NUMBER: _ClassVar[int]
+    DETAIL_FIELD_NUMBER: _ClassVar[int]
+    request_id: str
+    state: SubmitProgress.State
+    stage: str
+    stage_index: int
+    stage_count: int
+    iteration: int
+    elapsed_s: float
+    detail: str
+    def __init__(self, request_id: _Optional[str] = ..., state: _Optional[_Union[SubmitProgress.State, str]] = ..., stage: _Optional[str] = ..., stage_index: _Optional[int] = ..., stage_count: _Optional[int] = ..., iteration: _Optional[int] = ..., elapsed_s: _Optional[float] = ..., detail: _Optional[str] = ...) -> None: ...
 
 class ChooseModelRequest(_message.Message):
     __slots__ = ("session_id", "iteration", "hit_index")

@@ -51,6 +51,11 @@ class SessionStub:
                 request_serializer=cloudsketch_dot_v1_dot_session__pb2.SubmitSketchRequest.SerializeToString,
                 response_deserializer=cloudsketch_dot_v1_dot_session__pb2.SubmitSketchResponse.FromString,
                 _registered_method=True)
+        self.GetProgress = channel.unary_unary(
+                '/cloudsketch.v1.Session/GetProgress',
+                request_serializer=cloudsketch_dot_v1_dot_session__pb2.GetProgressRequest.SerializeToString,
+                response_deserializer=cloudsketch_dot_v1_dot_session__pb2.SubmitProgress.FromString,
+                _registered_method=True)
         self.ChooseModel = channel.unary_unary(
                 '/cloudsketch.v1.Session/ChooseModel',
                 request_serializer=cloudsketch_dot_v1_dot_session__pb2.ChooseModelRequest.SerializeToString,
@@ -102,6 +107,14 @@ class SessionServicer:
 
     def SubmitSketch(self, request, context):
         """A sketch drawn at a camera -> ranked hits with thumbnails (a new iteration).
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def GetProgress(self, request, context):
+        """Where a SubmitSketch sent with a request_id stands: its stage while it runs, then whether it
+        stored an iteration (which one) or ended without one. Cheap: one read of the session.
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
@@ -163,6 +176,11 @@ def add_SessionServicer_to_server(servicer, server):
                     servicer.SubmitSketch,
                     request_deserializer=cloudsketch_dot_v1_dot_session__pb2.SubmitSketchRequest.FromString,
                     response_serializer=cloudsketch_dot_v1_dot_session__pb2.SubmitSketchResponse.SerializeToString,
+            ),
+            'GetProgress': grpc.unary_unary_rpc_method_handler(
+                    servicer.GetProgress,
+                    request_deserializer=cloudsketch_dot_v1_dot_session__pb2.GetProgressRequest.FromString,
+                    response_serializer=cloudsketch_dot_v1_dot_session__pb2.SubmitProgress.SerializeToString,
             ),
             'ChooseModel': grpc.unary_unary_rpc_method_handler(
                     servicer.ChooseModel,
@@ -278,6 +296,33 @@ class Session:
             '/cloudsketch.v1.Session/SubmitSketch',
             cloudsketch_dot_v1_dot_session__pb2.SubmitSketchRequest.SerializeToString,
             cloudsketch_dot_v1_dot_session__pb2.SubmitSketchResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def GetProgress(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/cloudsketch.v1.Session/GetProgress',
+            cloudsketch_dot_v1_dot_session__pb2.GetProgressRequest.SerializeToString,
+            cloudsketch_dot_v1_dot_session__pb2.SubmitProgress.FromString,
             options,
             channel_credentials,
             insecure,

@@ -30,7 +30,7 @@ IDEMPOTENT = {
     "cloudsketch.v1.Render": ("GetViewSet", "RenderViews", "ExtractContours", "RenderOverlay"),
     "cloudsketch.v1.Retrieval": ("Search", "GetIndexInfo"),
     "cloudsketch.v1.Align": ("Align",),
-    "cloudsketch.v1.Session": ("GetSession", "ListIterations", "Export", "Revert"),
+    "cloudsketch.v1.Session": ("GetSession", "GetProgress", "ListIterations", "Export", "Revert"),
     "grpc.health.v1.Health": ("Check",),
 }
 

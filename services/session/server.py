@@ -6,6 +6,7 @@ the caller's remaining deadline, and records the outcome with an atomic update o
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 import uuid
@@ -38,13 +39,15 @@ from services.core.model_store import ModelStore
 from services.core.server import ServiceBinding
 from services.core.strokes import strokes_to_image
 
-from . import records, rerank
+from . import progress, records, rerank, thumbnails
 from .config import SessionConfig
-from .store import StateStore
+from .store import StateStore, check_name
 from .store_factory import make_store
 
 # The calls services.core.admission bounds; the others are cheap and never wait behind them.
 EXPENSIVE = frozenset({"SubmitSketch", "ChooseModel", "ExtractContours"})
+
+log = logging.getLogger("cloudsketch.session")
 
 CLOUD_BLOB = "cloud"
 HEALTH_PING_S = 2.0  # how often health checking pings the state store
@@ -164,11 +167,40 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
 
     def SubmitSketch(self, request, context):
         doc = self._owned(request.session_id, context)
+        rid = check_name("request_id", request.request_id) if request.request_id else ""
+        earlier = doc.get("calls", {}).get(rid) if rid else None
+        if earlier is not None:
+            state = progress.state_of(earlier)
+            if state == progress.STORED:  # sent again after it stored: that iteration's answer again
+                it = self._iteration(doc, earlier["iteration"])
+                return self._answer(it["index"], it["hits"], context)
+            if state == progress.RUNNING:
+                raise FailedPrecondition(f"request {rid} is still running (GetProgress follows it)")
         check("iterations", len(doc["iterations"]) + 1, self.config.max_iterations)
         k = request.k or DEFAULT_K
         check("k", k, self.config.limits.max_k)
         png, source = self._sketch_image(request, doc)
         camera = convert.camera_from_proto(request.camera, self.config.limits)
+        now = time.time()
+        stages = progress.plan(bool(doc["cloud"]) and self.config.rerank_top > 0)
+        call = progress.Call(rid, stages, now, now + self._timeout(context)) if rid else None
+
+        def note(**fields):  # the call's progress in the session, for GetProgress (with a request_id)
+            if call is not None:
+                self._update(request.session_id, context, lambda d: call.record(d, **fields))
+
+        try:
+            return self._submit(request, context, doc, png, source, camera, k, call, note)
+        except BaseException as exc:
+            why = "cancelled" if isinstance(exc, Cancelled) else f"failed: {exc}"
+            try:
+                note(state=progress.ENDED, detail=why[:200])
+            except Exception:  # noqa: BLE001 - the store failing too: the call's own error says more
+                log.warning("could not record the end of request %s", rid, exc_info=True)
+            raise
+
+    def _submit(self, request, context, doc, png, source, camera, k, call, note):
+        note(stage=progress.SEARCH)
         t0 = time.perf_counter()
         resp = self._call(
             self.retrieval.Search,
@@ -181,12 +213,14 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
         hits = [records.hit_to_dict(h) for h in resp.hits]
         cloud = self._cloud(request.session_id) if doc["cloud"] else None
         if cloud is not None and self.config.rerank_top > 0 and hits:
+            note(stage=progress.RERANK)
             hits = self._rerank(cloud, camera, hits, context)
             timings["rerank_s"] = time.perf_counter() - t1
+        note(stage=progress.THUMBNAILS)
         t2 = time.perf_counter()
-        protos = [records.hit_to_proto(h) for h in hits]
-        thumbs = [self._thumbnail(h, context) for h in protos]
+        answer = self._answer(-1, hits, context)
         timings["thumbnails_s"] = time.perf_counter() - t2
+        note(stage=progress.STORE)
         checkpoint(context, "storing the iteration")  # a caller gone by now gets no iteration
         blob = f"sketch-{uuid.uuid4().hex[:12]}"
         self.store.put_blob(request.session_id, blob, png)
@@ -199,11 +233,23 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
                 records.new_iteration(index, camera, hits, blob, request.sketch_seconds, source, timings)
             )
             d["current"] = index
+            if call is not None:  # stored and said so in one write: no moment when it is neither
+                call.record(d, state=progress.STORED, iteration=index)
             return d
 
         self._update(request.session_id, context, append)
+        answer.iteration = assigned["index"]
+        return answer
+
+    def _answer(self, index: int, hits: list[dict], context) -> session_pb2.SubmitSketchResponse:
+        """The hits with their thumbnails (rendered concurrently; the render service caches views)."""
+        protos = [records.hit_to_proto(h) for h in hits]
+        checkpoint(context, "thumbnails")
+        futures = [self._start(self.render.RenderViews, self._thumbnail_request(p), context) for p in protos]
+        size = self.config.thumbnail_size
+        thumbs = [thumbnails.image(self._result(f, "thumbnail").views[0], size) for f in futures]
         return session_pb2.SubmitSketchResponse(
-            iteration=assigned["index"],
+            iteration=index,
             hits=[
                 session_pb2.HitWithThumbnail(
                     hit=p,
@@ -214,6 +260,14 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
                 for p, t, h in zip(protos, thumbs, hits, strict=True)
             ],
         )
+
+    def GetProgress(self, request, context):
+        doc = self._owned(request.session_id, context)
+        rid = check_name("request_id", request.request_id)
+        entry = doc.get("calls", {}).get(rid)
+        if entry is None:
+            raise NotFound(f"session {request.session_id} has no request {rid} (not started, or long ago)")
+        return progress.to_proto(rid, entry)
 
     def _align_request(self, cloud: bytes, camera: Camera, hit: dict) -> align_pb2.AlignRequest:
         """ICP of a hit's model onto the cloud, starting from the hit's matched view."""
@@ -245,13 +299,13 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
         order = rerank.rerank_order(fused)
         return [top[i] for i in order] + hits[len(top) :]
 
-    def _thumbnail(self, hit, context) -> common_pb2.Image:
-        size = self.config.thumbnail_size
+    def _thumbnail_request(self, hit) -> render_pb2.RenderViewsRequest:
+        """The hit's view at thumbnails.OVERSAMPLE times the thumbnail's side, to crop to the model."""
+        side = self.config.thumbnail_size * thumbnails.OVERSAMPLE
         cam = common_pb2.Camera()
         cam.CopyFrom(hit.view_camera)  # the hit itself keeps the index's camera, as the client sees it
-        cam.width, cam.height = size, size
-        req = render_pb2.RenderViewsRequest(model=common_pb2.ModelRef(model_id=hit.model_id), cameras=[cam])
-        return self._call(self.render.RenderViews, req, context, "thumbnail").views[0].shaded
+        cam.width, cam.height = side, side
+        return render_pb2.RenderViewsRequest(model=common_pb2.ModelRef(model_id=hit.model_id), cameras=[cam])
 
     def ChooseModel(self, request, context):
         doc = self._owned(request.session_id, context)

@@ -357,3 +357,22 @@ def test_bad_rerank_settings_fail_at_start(field, value):
 
     with pytest.raises(ValueError, match=field.replace("_", " ") if field == "rerank_weight" else field):
         SessionService(SessionConfig(**{field: value}))
+
+
+# --- thumbnails ----------------------------------------------------------------------------------
+def thumbnail_look(png: bytes) -> tuple[float, float]:
+    """(fill, contrast): the model's bounding box's longer side over the frame's, and how far the
+    model's mean gray lies below the white background (0-255)."""
+    gray = formats.load_image(png)
+    gray = gray[..., 0] if gray.ndim == 3 else gray
+    ys, xs = np.nonzero(gray < 250)
+    fill = max(np.ptp(ys) + 1, np.ptp(xs) + 1) / max(gray.shape)
+    return float(fill), float(255 - gray[gray < 250].mean())
+
+
+def test_every_thumbnail_shows_its_model_filling_the_frame_clearly(alice, scene):
+    _, first = _new_session(alice, scene)
+    looks = {h.hit.model_id: thumbnail_look(h.thumbnail.data) for h in first.hits}
+    print("thumbnail fill, contrast:", {m: (round(f, 2), round(c)) for m, (f, c) in looks.items()})
+    assert all(fill >= 0.85 for fill, _ in looks.values()), looks
+    assert all(contrast >= 110 for _, contrast in looks.values()), looks

@@ -1,0 +1,57 @@
+"""Hit thumbnails that show their model: cropped to it, outlined, in the full gray range.
+
+A hit's view camera is the index's, which frames the unit sphere: a thin or elongated model seen
+along its length fills a small part of it, and the renderer's Lambert gray on white (kept light so
+that contour extraction finds the model) looks pale at thumbnail size. So a thumbnail is the view
+rendered at OVERSAMPLE times its side, cropped to the model's bounding box plus MARGIN (square:
+the model's aspect is kept, the shorter side padded with white), the model's gray levels
+stretched to [DARKEST, LIGHTEST], the view's contour lines drawn dark over it, and resized to the
+thumbnail's side with an area filter.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from cloudsketch.v1 import common_pb2, render_pb2
+from services.core import formats
+
+OVERSAMPLE = 2
+MARGIN = 0.05  # each side, as a fraction of the model's longer extent
+MODEL_BELOW = 250  # gray levels below this are the model (the renderer's background is 255, its model <= 215)
+DARKEST, LIGHTEST = 40, 215
+LINE_GRAY = 25
+
+
+def _gray(image: np.ndarray) -> np.ndarray:
+    return image[..., 0] if image.ndim == 3 else image
+
+
+def framed(shaded: np.ndarray, lines: np.ndarray, size: int) -> np.ndarray:
+    """A (size, size) uint8 thumbnail from one view's shaded image and line drawing (same shape)."""
+    gray, ink = _gray(shaded).astype(np.float32), _gray(lines) < 128
+    model = gray < MODEL_BELOW
+    if not model.any():  # nothing in view: the render as it is
+        return cv2.resize(gray.astype(np.uint8), (size, size), interpolation=cv2.INTER_AREA)
+    values = gray[model]
+    lo, hi = np.percentile(values, [2, 98])
+    stretched = DARKEST + (np.clip(values, lo, hi) - lo) / max(hi - lo, 1.0) * (LIGHTEST - DARKEST)
+    out = np.full(gray.shape, 255.0, dtype=np.float32)
+    out[model] = stretched
+    out[ink] = np.minimum(out[ink], LINE_GRAY)
+    ys, xs = np.nonzero(model | ink)
+    (y0, y1), (x0, x1) = (ys.min(), ys.max() + 1), (xs.min(), xs.max() + 1)
+    side = int(np.ceil(max(y1 - y0, x1 - x0) * (1 + 2 * MARGIN)))
+    top, left = (y0 + y1 - side) // 2, (x0 + x1 - side) // 2
+    pad = side  # the crop may reach past the render's edge: white there
+    padded = cv2.copyMakeBorder(out, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=255.0)
+    crop = padded[top + pad : top + pad + side, left + pad : left + pad + side]
+    small = cv2.resize(crop, (size, size), interpolation=cv2.INTER_AREA)
+    return np.clip(np.rint(small), 0, 255).astype(np.uint8)
+
+
+def image(view: render_pb2.RenderedView, size: int) -> common_pb2.Image:
+    """A RenderedView (shaded and line drawing) as a hit's thumbnail PNG."""
+    thumb = framed(formats.load_image(view.shaded.data), formats.load_image(view.line_drawing.data), size)
+    return common_pb2.Image(data=formats.encode_png(thumb), format="png", width=size, height=size)
