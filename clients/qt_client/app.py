@@ -400,6 +400,11 @@ class MainWindow(QMainWindow):
         w.contours_ready.connect(self._on_contours)
         w.iterations_ready.connect(self._on_iterations)
         w.exported.connect(self._on_exported)
+        w.settled.connect(
+            lambda i: self.statusBar().showMessage(
+                f"Too late to cancel: the server had stored iteration #{i} already; it is shown", 10000
+            )
+        )
 
     def _restore(self) -> None:
         geometry, state = self.settings.geometry(), self.settings.window_state()

@@ -192,7 +192,8 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
         try:
             return self._submit(request, context, doc, png, source, camera, k, call, note)
         except BaseException as exc:
-            why = "cancelled" if isinstance(exc, Cancelled) else f"failed: {exc}"
+            gone = isinstance(exc, Cancelled) or (context is not None and not context.is_active())
+            why = "cancelled" if gone else f"failed: {exc}"
             try:
                 note(state=progress.ENDED, detail=why[:200])
             except Exception:  # noqa: BLE001 - the store failing too: the call's own error says more

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
+import threading
 import time
 
 import grpc
@@ -376,3 +378,74 @@ def test_every_thumbnail_shows_its_model_filling_the_frame_clearly(alice, scene)
     print("thumbnail fill, contrast:", {m: (round(f, 2), round(c)) for m, (f, c) in looks.items()})
     assert all(fill >= 0.85 for fill, _ in looks.values()), looks
     assert all(contrast >= 110 for _, contrast in looks.values()), looks
+
+
+# --- progress ------------------------------------------------------------------------------------
+def _poll_progress(client, session_id: str, request_id: str, seen: list, stop: threading.Event) -> None:
+    while not stop.is_set():
+        try:
+            p = client.progress(session_id, request_id)
+            seen.append((p.state, p.stage))
+        except grpc.RpcError as e:  # before the call reaches its handler
+            assert e.code() == grpc.StatusCode.NOT_FOUND, e
+        stop.wait(0.02)
+
+
+def test_progress_follows_the_stages_and_a_resend_answers_the_stored_iteration(alice, scene):
+    from services.core.camera import Camera
+    from services.session.progress import plan
+
+    scan, camera, sketch = scene
+    sid = alice.create(formats.export_point_cloud(scan.points, "ply"), "ply").session_id
+    seen, stop = [], threading.Event()
+    poller = threading.Thread(target=_poll_progress, args=(alice, sid, "sketch-1", seen, stop))
+    poller.start()
+    try:
+        first = alice.submit_sketch(sid, camera, png=formats.encode_png(sketch), k=10, request_id="sketch-1")
+    finally:
+        stop.set()
+        poller.join()
+    running = [stage for state, stage in seen if state == session_pb2.SubmitProgress.RUNNING and stage]
+    order = plan(True)
+    assert len(set(running)) >= 2, seen  # the stage changes while the one call runs ...
+    assert running == sorted(running, key=order.index)  # ... in the plan's order
+    done = alice.progress(sid, "sketch-1")
+    assert done.state == session_pb2.SubmitProgress.STORED and done.iteration == first.iteration == 0
+    assert done.stage_count == len(order) and done.elapsed_s > 0
+
+    # Sent again (no drawing needed): the stored iteration's answer, not a second iteration.
+    again = alice.submit_sketch(sid, Camera(), request_id="sketch-1")
+    assert again.iteration == 0 and len(alice.iterations(sid).iterations) == 1
+    assert [h.hit.model_id for h in again.hits] == [h.hit.model_id for h in first.hits]
+    assert [h.thumbnail.data for h in again.hits] == [h.thumbnail.data for h in first.hits]
+    assert [h.fit_error for h in again.hits] == [h.fit_error for h in first.hits]
+
+    with pytest.raises(grpc.RpcError) as e:
+        alice.progress(sid, "never-sent")
+    assert_status(e, grpc.StatusCode.NOT_FOUND, "never-sent")
+    with pytest.raises(grpc.RpcError) as e:
+        alice.progress(sid, "no spaces")
+    assert_status(e, grpc.StatusCode.INVALID_ARGUMENT, "request_id")
+
+
+def test_a_cancelled_call_ends_without_an_iteration_and_says_so(alice, scene):
+    scan, camera, sketch = scene
+    sid = alice.create(formats.export_point_cloud(scan.points, "ply"), "ply").session_id
+    request = session_pb2.SubmitSketchRequest(
+        session_id=sid, camera=convert.camera_to_proto(camera), request_id="sketch-2", k=10
+    )
+    request.sketch.CopyFrom(convert.pb.Image(data=formats.encode_png(sketch), format="png"))
+    call = alice.stub.SubmitSketch.future(request, timeout=120)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:  # until the server works on it (its first stage is recorded)
+        with contextlib.suppress(grpc.RpcError):
+            if alice.progress(sid, "sketch-2").state == session_pb2.SubmitProgress.RUNNING:
+                break
+        time.sleep(0.02)
+    assert call.cancel()
+    while alice.progress(sid, "sketch-2").state == session_pb2.SubmitProgress.RUNNING:
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    ended = alice.progress(sid, "sketch-2")
+    assert ended.state == session_pb2.SubmitProgress.ENDED and ended.detail == "cancelled"
+    assert ended.iteration == -1 and len(alice.iterations(sid).iterations) == 0

@@ -4,6 +4,9 @@ window (offscreen Qt) and, where a call is made, the real services."""
 
 from __future__ import annotations
 
+import threading
+
+import grpc
 import numpy as np
 import pytest
 from PySide6.QtCore import QPoint, QPointF, Qt
@@ -108,13 +111,42 @@ def test_a_second_cloud_starts_afresh_and_asks_first(qtbot, window, database, tm
     assert canvas.orbit.same_view(here) and window.sketch.view.orbit.same_view(here)
 
 
-def test_auto_up_axis_follows_the_longest_principal_axis():
+@pytest.mark.parametrize(
+    "mesh,up",  # real PSB meshes and their up axis as the files have it (bench/psb_up_labels.json)
+    [("Table/142", "+y"), ("Table/153", "+z"), ("Airplane/66", "+z"), ("Chair/101", "+y"), ("FourLeg/381", "+y")],
+)
+def test_auto_up_axis_stands_wide_and_flat_objects_up(psb_dir, mesh, up):
+    """A table, an aeroplane and an animal are wider than tall: their longest principal axis is not
+    up. Each is scanned as its file stands and turned to y-up and z-up (with a heading about up)."""
+    import trimesh
+    from scipy.spatial.transform import Rotation
+
+    from simulation.scans import make_scan
+
+    model = trimesh.load(psb_dir / f"{mesh}.off", force="mesh")
+    axis = {"+y": (0.0, 1.0, 0.0), "+z": (0.0, 0.0, 1.0)}
+    for frame, heading in (("+y", 30.0), ("+z", 70.0)):
+        turn, _ = Rotation.align_vectors([axis[frame]], [axis[up]])
+        model_to_frame = Rotation.from_rotvec(np.radians(heading) * np.asarray(axis[frame])) * turn
+        m = model.copy()
+        m.vertices = model_to_frame.apply(model.vertices)
+        scan = make_scan(m, n_points=2000, noise=0.01, cap_fraction=0.2, seed=5, max_rotation_deg=0, scale_range=(1, 1))
+        assert auto_up_axis(scan.points, convention=frame) == frame  # a file as its format has it
+        if mesh.split("/")[0] in ("Table", "Airplane"):  # clear enough to overrule the format
+            other = "+z" if frame == "+y" else "+y"
+            assert auto_up_axis(scan.points, convention=other) == frame
+
+
+def test_auto_up_axis_falls_back_on_the_formats_convention():
+    from clients.qt_client.cloud_io import conventional_up
+
     rng = np.random.default_rng(0)
-    tall = rng.normal(size=(3000, 3)) * [0.2, 0.6, 0.25]  # a vase-like spread, tall along Y
-    assert auto_up_axis(tall) == "+y"
-    assert auto_up_axis(tall @ Y_TO_Z.T) == "+z"
-    assert auto_up_axis(tall[:, [1, 0, 2]]) == "+x"
-    assert auto_up_axis(rng.normal(size=(3000, 3))) == "+y"  # no clear long axis: the services' convention
+    blob = rng.normal(size=(3000, 3))  # no floor, nothing flat: nothing to overrule the format
+    assert auto_up_axis(blob, "+y") == "+y" and auto_up_axis(blob, "+z") == "+z"
+    assert auto_up_axis(None, "+z") == "+z"
+    assert [conventional_up(f"scan.{f}") for f in ("las", "e57", "pcd", "xyz", "ply", "obj", "off")] == (
+        ["+z"] * 4 + ["+y"] * 3
+    )
 
 
 # --- keys ----------------------------------------------------------------------------------------
@@ -242,13 +274,14 @@ def test_cancel_cancels_on_the_server_and_never_hides_what_it_stored(qtbot, wind
     draw_outline(window, stack, turn_to_user_view(window, scan))
     sid = window.workflow.session_id
 
-    # Cancel while the server works: no iteration is stored, none shown.
+    # Cancel while the server works: no iteration is stored, none shown. The window then asks the
+    # server what became of the call (it says: ended, cancelled) and shows nothing.
     window.act_retrieve.trigger()
     # At once when the call is on the server: its work (search, five ICPs, thumbnails) takes far
     # longer than a cancellation's way there; a fixed wait could outlast it on a quick machine.
-    qtbot.waitUntil(lambda: "server:" in window.stage_label.text(), timeout=CALL_MS)
+    qtbot.waitUntil(lambda: "step" in window.stage_label.text(), timeout=CALL_MS)  # the server's own word
     window.cancel_button.click()
-    assert not window.runner.busy
+    wait_idle(qtbot, window)
     qtbot.wait(8000)  # what the server would have finished by now
     assert len(client.iterations(sid).iterations) == 0 and window.hit_strip.count() == 0
 
@@ -269,6 +302,113 @@ def test_cancel_cancels_on_the_server_and_never_hides_what_it_stored(qtbot, wind
     assert len(stored) == 1 and window.history.count() == 1 and window.hit_strip.count() == len(stored[0].hits)
     assert not window.hit_strip.item(0).icon().isNull()  # with its thumbnails
     client.close()
+
+
+class HeldAnswer:
+    """A fault on purpose: SubmitSketch's answer held back on the client once the server has sent it.
+
+    lost: a Cancel then wins on the client, as one does that lands while the answer is on its way
+    back; the server has stored an iteration the window never hears of. Otherwise the answer has
+    arrived (cancel() is too late, as gRPC's is on a finished call) and the job has not seen it yet."""
+
+    def __init__(self, inner, lost: bool):
+        self.inner, self.lost, self._cancelled = inner, lost, False
+        self.release = threading.Event()
+
+    def cancel(self) -> bool:
+        if not self.lost:
+            return self.inner.cancel()
+        self._cancelled = True
+        self.release.set()
+        return True
+
+    def cancelled(self) -> bool:
+        return self._cancelled
+
+    def done(self) -> bool:
+        return self._cancelled or self.inner.done()
+
+    def exception(self, timeout=None):
+        return self.inner.exception(timeout)
+
+    def result(self, timeout=None):
+        if not self.release.wait(timeout):
+            raise grpc.FutureTimeoutError()
+        if self._cancelled:
+            raise grpc.FutureCancelledError()
+        return self.inner.result()
+
+
+class HoldingStub:
+    """The session stub with the first SubmitSketch's answer held (HeldAnswer); the rest as they are."""
+
+    def __init__(self, stub, lost: bool):
+        self.stub, self.lost, self.held = stub, lost, []
+
+    def __getattr__(self, name):
+        method = getattr(self.stub, name)
+        if name != "SubmitSketch" or self.held:
+            return method
+        outer = self
+
+        class Holding:
+            def future(self, request, timeout=None):
+                outer.held.append(HeldAnswer(method.future(request, timeout=timeout), outer.lost))
+                return outer.held[-1]
+
+        return Holding()
+
+
+@pytest.mark.parametrize("lost", [True, False], ids=["answer-lost-to-cancel", "answer-arrived-first"])
+def test_a_cancel_as_the_answer_comes_back_shows_the_stored_iteration_at_once(
+    qtbot, window, stack, database, tmp_path, lost
+):
+    from clients.session_client import SessionClient
+
+    path, scan = scan_file(database, tmp_path, TARGET, "chair.ply")
+    window.import_cloud(str(path))
+    wait_idle(qtbot, window)
+    draw_outline(window, stack, turn_to_user_view(window, scan))
+    holding = HoldingStub(window.workflow.client.stub, lost)
+    window.workflow.client.stub = holding
+    settled, refused = [], []
+    window.workflow.settled.connect(settled.append)
+    window.runner.too_late.connect(refused.append)
+    window.act_retrieve.trigger()
+    qtbot.waitUntil(lambda: bool(holding.held) and holding.held[0].inner.done(), timeout=CALL_MS)  # stored
+    window.cancel_button.click()
+    holding.held[0].release.set()
+    wait_idle(qtbot, window)
+    with SessionClient(stack.addresses["session"], TOKEN) as client:
+        stored = client.iterations(window.workflow.session_id).iterations
+    assert len(stored) == 1  # shown at once, without another history read by hand:
+    assert window.history.count() == 1 and window.hit_strip.count() == len(stored[0].hits)
+    assert not window.hit_strip.item(0).icon().isNull()  # with its thumbnails
+    assert window.workflow.current == 0 and window.info.iteration.text() == "0"
+    assert (settled, refused) == (([0], []) if lost else ([], ["Retrieving"]))
+    if lost:
+        assert "server had stored iteration #0" in window.statusBar().currentMessage()
+
+
+def test_the_busy_bar_names_the_servers_stage_as_it_changes(qtbot, window, stack, database, tmp_path, monkeypatch):
+    import clients.session_client
+    from clients.qt_client.workflow import STAGE_WORDS
+
+    monkeypatch.setattr(clients.session_client, "WATCH_S", 0.05)  # polled often: short stages are seen too
+    path, scan = scan_file(database, tmp_path, TARGET, "chair.ply")
+    window.import_cloud(str(path))
+    wait_idle(qtbot, window)
+    draw_outline(window, stack, turn_to_user_view(window, scan))
+    shown = []
+    window.runner.stage_changed.connect(lambda text: shown.append((text, window.stage_label.text())))
+    window.act_retrieve.trigger()
+    wait_idle(qtbot, window)
+    assert all(text == label for text, label in shown)  # each one is what the bar says
+    server = [w for text, _ in shown for w in STAGE_WORDS.values() if w in text and "step" in text]
+    stages = list(dict.fromkeys(server))
+    assert len(stages) >= 2, shown  # the stage changes during the one call ...
+    assert stages == [w for w in STAGE_WORDS.values() if w in stages]  # ... in the server's order
+    assert any("of 4," in text for text, _ in shown)  # search, re-ranking, thumbnails, storing
 
 
 # --- navigation ----------------------------------------------------------------------------------
