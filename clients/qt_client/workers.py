@@ -1,9 +1,11 @@
 """gRPC calls off the UI thread: one job at a time on a QThreadPool, cancellable, errors in words.
 
 A job is a plain function run in a pool thread. The session client it uses sends every call as
-a gRPC future registered with the running job, so Cancel cancels the call on the wire; a result
-that arrives after Cancel (a call that had already finished) is dropped, never applied. A job
-names its stages with stage("..."), which the window shows next to the busy bar.
+a gRPC future registered with the running job, so Cancel cancels the call on the wire; a read
+whose answer arrives after Cancel is dropped, never applied. A change whose answer has arrived
+(Job.cancel) or that the job has marked committed() is the server's already: Cancel is then too
+late and the result is shown. A job names its stages with stage("..."), which the window shows
+next to the busy bar.
 """
 
 from __future__ import annotations

@@ -112,7 +112,7 @@ def test_a_second_cloud_starts_afresh_and_asks_first(qtbot, window, database, tm
 
 
 @pytest.mark.parametrize(
-    "mesh,up",  # real PSB meshes and their up axis as the files have it (bench/psb_up_labels.json)
+    "mesh,up",  # real PSB meshes and their up axis as the files have it (bench/splits/psb_up_labels.json)
     [("Table/142", "+y"), ("Table/153", "+z"), ("Airplane/66", "+z"), ("Chair/101", "+y"), ("FourLeg/381", "+y")],
 )
 def test_auto_up_axis_stands_wide_and_flat_objects_up(psb_dir, mesh, up):
