@@ -195,7 +195,7 @@ def the_loop(d: Driver, stack, scan_path: Path, scan, model_id: str) -> None:
     d.shot("sketch")
 
     d.key("ctrl+r")
-    d.wait("the busy bar's stage", lambda: "server:" in w.stage_label.text(), 60)
+    d.wait("the busy bar's stage", lambda: "step" in w.stage_label.text(), 60)  # the server's own stage
     d.shot("busy")
     d.idle()
     d.shot("hits")

@@ -400,11 +400,7 @@ class MainWindow(QMainWindow):
         w.contours_ready.connect(self._on_contours)
         w.iterations_ready.connect(self._on_iterations)
         w.exported.connect(self._on_exported)
-        w.settled.connect(
-            lambda i: self.statusBar().showMessage(
-                f"Too late to cancel: the server had stored iteration #{i} already; it is shown", 10000
-            )
-        )
+        w.settled.connect(self._on_settled)
 
     def _restore(self) -> None:
         geometry, state = self.settings.geometry(), self.settings.window_state()
@@ -669,6 +665,13 @@ class MainWindow(QMainWindow):
             self.canvas.set_orbit(a.view.orbit)
         self.statusBar().showMessage(f"Aligned {a.model_id}: fitness {a.fitness:.3f}, RMSE {a.rmse:.4f}", 10000)
         self._update_actions()
+
+    def _on_settled(self, iteration: int) -> None:
+        if iteration < 0:
+            self.statusBar().showMessage("Cancelled: the server stored nothing", 10000)
+        else:
+            text = f"Too late to cancel: the server had stored iteration #{iteration} already; it is shown"
+            self.statusBar().showMessage(text, 10000)
 
     def _on_exported(self, path: str, model: str) -> None:
         self._exported = (self.workflow.current, model)

@@ -107,7 +107,7 @@ class Workflow(QObject):
     contours_ready = Signal(object, object)  # [Stroke], SketchView
     iterations_ready = Signal(object)  # ListIterationsResponse
     exported = Signal(str, str)  # path, model id
-    settled = Signal(int)  # a cancelled retrieve had stored this iteration after all: it is shown
+    settled = Signal(int)  # a cancelled retrieve had stored this iteration after all (shown), or -1: none
 
     def __init__(self, runner: Runner, client, mesh_samples: int = 5000, k: int = 10, parent=None):
         super().__init__(parent)
@@ -251,7 +251,7 @@ class Workflow(QObject):
         def shown(result):
             if result is not None:
                 done(result)
-                self.settled.emit(result[1].iteration)
+            self.settled.emit(-1 if result is None else result[1].iteration)
 
         self.runner.start("Checking the cancelled retrieve", job, shown)
 

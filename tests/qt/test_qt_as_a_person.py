@@ -282,6 +282,7 @@ def test_cancel_cancels_on_the_server_and_never_hides_what_it_stored(qtbot, wind
     qtbot.waitUntil(lambda: "step" in window.stage_label.text(), timeout=CALL_MS)  # the server's own word
     window.cancel_button.click()
     wait_idle(qtbot, window)
+    assert window.statusBar().currentMessage() == "Cancelled: the server stored nothing"
     qtbot.wait(8000)  # what the server would have finished by now
     assert len(client.iterations(sid).iterations) == 0 and window.hit_strip.count() == 0
 
