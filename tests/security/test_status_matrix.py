@@ -125,6 +125,7 @@ def _path(service: str, method: str) -> str:
     return f"/{PACKAGE}.{SERVICE_OF[service]}/{method}"
 
 
+FIRST_SKETCH = "first-sketch"  # the request_id of the SubmitSketch that gives ctx's session its iteration
 TOKENS = {"alice": token_for("alice"), "bob": token_for("bob"), "admin": token_for("root", "admin"), "none": ""}
 
 
@@ -170,6 +171,7 @@ def ctx(models_dir, index_dir, tmp_path_factory):
                 camera=convert.camera_to_proto(cam),
                 k=2,
                 sketch=common_pb2.Image(data=sketch, format="png"),
+                request_id=FIRST_SKETCH,
             ),
         )
         session("ChooseModel", session_pb2.ChooseModelRequest(session_id=c.session_id, iteration=-1, hit_index=0))
@@ -233,6 +235,10 @@ VALID: dict[tuple[str, str], tuple[str, Callable[[Ctx], object]]] = {
     ("session", "ExtractContours"): ("alice", lambda c: session_pb2.SessionContoursRequest(session_id=c.session_id)),
     ("session", "Revert"): ("alice", lambda c: session_pb2.RevertRequest(session_id=c.session_id, iteration=0)),
     ("session", "ListIterations"): ("alice", lambda c: session_pb2.ListIterationsRequest(session_id=c.session_id)),
+    ("session", "GetProgress"): (
+        "alice",
+        lambda c: session_pb2.GetProgressRequest(session_id=c.session_id, request_id=FIRST_SKETCH),
+    ),
     ("session", "Export"): ("alice", lambda c: session_pb2.ExportRequest(session_id=c.session_id, format="obj")),
     ("session", "DeleteSession"): (
         "alice",
@@ -292,6 +298,7 @@ SESSION_ID_METHODS = {
     "ExtractContours": lambda sid: session_pb2.SessionContoursRequest(session_id=sid),
     "Revert": lambda sid: session_pb2.RevertRequest(session_id=sid, iteration=0),
     "ListIterations": lambda sid: session_pb2.ListIterationsRequest(session_id=sid),
+    "GetProgress": lambda sid: session_pb2.GetProgressRequest(session_id=sid, request_id=FIRST_SKETCH),
     "Export": lambda sid: session_pb2.ExportRequest(session_id=sid, format="obj"),
     "DeleteSession": lambda sid: session_pb2.DeleteSessionRequest(session_id=sid),
 }
@@ -313,6 +320,24 @@ def _session_cases() -> list[Case]:
     png = lambda c: common_pb2.Image(data=c.sketch, format="png")  # noqa: E731
     big_png = formats.encode_png(np.zeros((4200, 4200), dtype=np.uint8))
     cases += [
+        _ses(
+            "GetProgress",
+            "wrong type of id (request)",
+            lambda c: session_pb2.GetProgressRequest(session_id=c.session_id, request_id="a b:c"),
+            INVALID,
+        ),
+        _ses(
+            "GetProgress",
+            "unknown id (request)",
+            lambda c: session_pb2.GetProgressRequest(session_id=c.session_id, request_id="never-sent"),
+            NOT_FOUND,
+        ),
+        _ses(
+            "SubmitSketch",
+            "wrong type of id (request)",
+            lambda c: sketch(c, sketch=png(c), request_id="a b:c"),
+            INVALID,
+        ),
         _ses(
             "CreateSession",
             "malformed PLY",
