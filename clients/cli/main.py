@@ -33,10 +33,36 @@ def package_version() -> str:
 
 
 def _index_build(args) -> int:
-    from services.retrieval.build import build_index
+    from services.retrieval.build import BuildPlan, build_index
+    from services.retrieval.shards import build_shard, parse_shard
 
     start = time.perf_counter()
+    servers = args.render_server or ()
     try:
+        if args.shard is not None:  # one shard's drawings and descriptor inputs; `index merge` indexes them
+            if args.sketches is not None:
+                sys.exit("index build: --sketches calibrates a whole index: pass it to `index merge`")
+            plan = BuildPlan.of(args.models, args.descriptor, args.view_set, args.vocab_size, args.config)
+            shard = build_shard(
+                plan,
+                args.out,
+                parse_shard(args.shard),
+                args.workers,
+                servers,
+                args.send_meshes,
+                not (args.quiet or args.json),
+            )
+            summary = {
+                "shard": str(shard.path),
+                "models": shard.models,
+                "seconds": round(shard.seconds, 1),
+                "stages_s": _rounded(shard.stages),
+            }
+            print(
+                json.dumps(summary) if args.json else f"wrote {shard.models} models into {shard.path}",
+                file=sys.stdout if args.json else sys.stderr,
+            )
+            return 0
         built = build_index(
             args.models,
             args.out,
@@ -47,16 +73,46 @@ def _index_build(args) -> int:
             config_path=args.config,
             vocab_size=args.vocab_size,
             progress=not (args.quiet or args.json),
+            render_servers=servers,
+            send_meshes=args.send_meshes,
         )
-    except ValueError as exc:
+    except ValueError as exc:  # RenderServiceError too
         sys.exit(f"index build: {exc}")
+    return _built(args, built, start)
+
+
+def _index_merge(args) -> int:
+    from services.retrieval.shards import merge_shards, wait_for_shards
+
+    start = time.perf_counter()
+    try:
+        if args.wait:
+            wait_for_shards(args.shards, args.wait)
+        built = merge_shards(args.shards, args.out, backend=args.backend, config_path=args.config)
+    except ValueError as exc:
+        sys.exit(f"index merge: {exc}")
+    return _built(args, built, start)
+
+
+def _rounded(stages: dict) -> dict:
+    return {k: round(v, 2) for k, v in stages.items()}
+
+
+def _built(args, built, start: float) -> int:
+    """The summary of a built index (and its calibration with --sketches)."""
     if not (args.quiet or args.json):  # the human summary goes to stderr; --json prints only the JSON
         print(
             f"indexed {built.models} models x {built.views_per_model} views into {args.out} "
             f"(render+features {built.render_s:.1f} s, train+encode {built.train_s:.1f} s)",
             file=sys.stderr,
         )
-    result = {"index": str(args.out), **built.index.info(), "seconds": round(time.perf_counter() - start, 1)}
+    result = {
+        "index": str(args.out),
+        **built.index.info(),
+        "seconds": round(time.perf_counter() - start, 1),
+        # draw, describe: summed over the models (seconds in their workers); fit, encode: this process
+        "stages_s": _rounded(built.stages),
+    }
     calibration = None
     if args.sketches is not None:  # then calibrate it, as `cloudsketch index calibrate` would
         from .calibrate import calibrate_index
@@ -156,7 +212,37 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="folder of <Category>/<name>.png sketches: calibrate the new index with them (see calibrate)",
     )
+    b.add_argument(
+        "--render-server",
+        action="append",
+        default=None,
+        metavar="HOST:PORT",
+        help="draw and describe on this render service instead of local processes (repeatable; a DNS "
+        "name such as dns:///render:50051 spreads calls over its replicas)",
+    )
+    b.add_argument(
+        "--send-meshes",
+        action="store_true",
+        help="with --render-server: send each model's file (default: its id, read from the render "
+        "service's own model store, CLOUDSKETCH_RENDER_MODEL_DIR: the same shared store)",
+    )
+    b.add_argument(
+        "--shard",
+        default=None,
+        metavar="I/N",
+        help="draw and describe only shard I of N (models I, I+N, ...) into the directory --out; "
+        "`index merge` indexes all N",
+    )
     b.set_defaults(func=_index_build)
+    m = idx.add_parser("merge", help="fit the descriptor on the shards of `index build --shard` and write the index")
+    m.add_argument("--shards", type=Path, required=True, help="directory the shards were written into")
+    m.add_argument("--out", type=Path, required=True, help="index directory to write")
+    m.add_argument("--backend", default=None, help="index backend plugin (default from config)")
+    m.add_argument("--wait", type=float, default=0.0, help="seconds to wait for every shard to be written")
+    m.add_argument("--quiet", action="store_true")
+    m.add_argument("--json", action="store_true", help="print the index's summary as JSON")
+    m.add_argument("--sketches", type=Path, default=None, help="calibrate the new index with these sketches")
+    m.set_defaults(func=_index_merge)
     c = idx.add_parser(
         "calibrate",
         help="measure from people's sketches which categories to search turned or "

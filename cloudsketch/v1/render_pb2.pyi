@@ -112,3 +112,59 @@ class ViewSet(_message.Message):
     name: str
     directions: _containers.RepeatedCompositeFieldContainer[_common_pb2.Vec3]
     def __init__(self, name: _Optional[str] = ..., directions: _Optional[_Iterable[_Union[_common_pb2.Vec3, _Mapping]]] = ...) -> None: ...
+
+class DescribeModelsRequest(_message.Message):
+    __slots__ = ("models", "view_set", "line_mode", "width", "height", "descriptor", "descriptor_params_json")
+    MODELS_FIELD_NUMBER: _ClassVar[int]
+    VIEW_SET_FIELD_NUMBER: _ClassVar[int]
+    LINE_MODE_FIELD_NUMBER: _ClassVar[int]
+    WIDTH_FIELD_NUMBER: _ClassVar[int]
+    HEIGHT_FIELD_NUMBER: _ClassVar[int]
+    DESCRIPTOR_FIELD_NUMBER: _ClassVar[int]
+    DESCRIPTOR_PARAMS_JSON_FIELD_NUMBER: _ClassVar[int]
+    models: _containers.RepeatedCompositeFieldContainer[_common_pb2.ModelRef]
+    view_set: str
+    line_mode: LineMode
+    width: int
+    height: int
+    descriptor: str
+    descriptor_params_json: str
+    def __init__(self, models: _Optional[_Iterable[_Union[_common_pb2.ModelRef, _Mapping]]] = ..., view_set: _Optional[str] = ..., line_mode: _Optional[_Union[LineMode, str]] = ..., width: _Optional[int] = ..., height: _Optional[int] = ..., descriptor: _Optional[str] = ..., descriptor_params_json: _Optional[str] = ...) -> None: ...
+
+class Array(_message.Message):
+    __slots__ = ("dtype", "shape", "data")
+    DTYPE_FIELD_NUMBER: _ClassVar[int]
+    SHAPE_FIELD_NUMBER: _ClassVar[int]
+    DATA_FIELD_NUMBER: _ClassVar[int]
+    dtype: str
+    shape: _containers.RepeatedScalarFieldContainer[int]
+    data: bytes
+    def __init__(self, dtype: _Optional[str] = ..., shape: _Optional[_Iterable[int]] = ..., data: _Optional[bytes] = ...) -> None: ...
+
+class ViewInput(_message.Message):
+    __slots__ = ("parts", "is_tuple")
+    PARTS_FIELD_NUMBER: _ClassVar[int]
+    IS_TUPLE_FIELD_NUMBER: _ClassVar[int]
+    parts: _containers.RepeatedCompositeFieldContainer[Array]
+    is_tuple: bool
+    def __init__(self, parts: _Optional[_Iterable[_Union[Array, _Mapping]]] = ..., is_tuple: _Optional[bool] = ...) -> None: ...
+
+class DescribedModel(_message.Message):
+    __slots__ = ("name", "views", "draw_seconds", "describe_seconds")
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    VIEWS_FIELD_NUMBER: _ClassVar[int]
+    DRAW_SECONDS_FIELD_NUMBER: _ClassVar[int]
+    DESCRIBE_SECONDS_FIELD_NUMBER: _ClassVar[int]
+    name: str
+    views: _containers.RepeatedCompositeFieldContainer[ViewInput]
+    draw_seconds: float
+    describe_seconds: float
+    def __init__(self, name: _Optional[str] = ..., views: _Optional[_Iterable[_Union[ViewInput, _Mapping]]] = ..., draw_seconds: _Optional[float] = ..., describe_seconds: _Optional[float] = ...) -> None: ...
+
+class DescribeModelsResponse(_message.Message):
+    __slots__ = ("models", "directions")
+    MODELS_FIELD_NUMBER: _ClassVar[int]
+    DIRECTIONS_FIELD_NUMBER: _ClassVar[int]
+    models: _containers.RepeatedCompositeFieldContainer[DescribedModel]
+    directions: _containers.RepeatedCompositeFieldContainer[_common_pb2.Vec3]
+    def __init__(self, models: _Optional[_Iterable[_Union[DescribedModel, _Mapping]]] = ..., directions: _Optional[_Iterable[_Union[_common_pb2.Vec3, _Mapping]]] = ...) -> None: ...

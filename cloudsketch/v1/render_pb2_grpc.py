@@ -55,6 +55,11 @@ class RenderStub:
                 request_serializer=cloudsketch_dot_v1_dot_render__pb2.GetViewSetRequest.SerializeToString,
                 response_deserializer=cloudsketch_dot_v1_dot_render__pb2.ViewSet.FromString,
                 _registered_method=True)
+        self.DescribeModels = channel.unary_unary(
+                '/cloudsketch.v1.Render/DescribeModels',
+                request_serializer=cloudsketch_dot_v1_dot_render__pb2.DescribeModelsRequest.SerializeToString,
+                response_deserializer=cloudsketch_dot_v1_dot_render__pb2.DescribeModelsResponse.FromString,
+                _registered_method=True)
 
 
 class RenderServicer:
@@ -89,6 +94,15 @@ class RenderServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def DescribeModels(self, request, context):
+        """The index build's per-model work: every view of each model drawn as the database's drawings are
+        (a view set, a line mode, an image size), and each drawing's descriptor inputs (what the
+        descriptor plugin's fit and encoding need of it), for `cloudsketch index build --render-server`.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_RenderServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -111,6 +125,11 @@ def add_RenderServicer_to_server(servicer, server):
                     servicer.GetViewSet,
                     request_deserializer=cloudsketch_dot_v1_dot_render__pb2.GetViewSetRequest.FromString,
                     response_serializer=cloudsketch_dot_v1_dot_render__pb2.ViewSet.SerializeToString,
+            ),
+            'DescribeModels': grpc.unary_unary_rpc_method_handler(
+                    servicer.DescribeModels,
+                    request_deserializer=cloudsketch_dot_v1_dot_render__pb2.DescribeModelsRequest.FromString,
+                    response_serializer=cloudsketch_dot_v1_dot_render__pb2.DescribeModelsResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -222,6 +241,33 @@ class Render:
             '/cloudsketch.v1.Render/GetViewSet',
             cloudsketch_dot_v1_dot_render__pb2.GetViewSetRequest.SerializeToString,
             cloudsketch_dot_v1_dot_render__pb2.ViewSet.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def DescribeModels(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/cloudsketch.v1.Render/DescribeModels',
+            cloudsketch_dot_v1_dot_render__pb2.DescribeModelsRequest.SerializeToString,
+            cloudsketch_dot_v1_dot_render__pb2.DescribeModelsResponse.FromString,
             options,
             channel_credentials,
             insecure,

@@ -27,7 +27,7 @@ import json
 # ChooseModel, ExtractContours of a session (each records a new result), AddModels or
 # DeleteSession (a second run answers ALREADY_EXISTS or NOT_FOUND).
 IDEMPOTENT = {
-    "cloudsketch.v1.Render": ("GetViewSet", "RenderViews", "ExtractContours", "RenderOverlay"),
+    "cloudsketch.v1.Render": ("GetViewSet", "RenderViews", "ExtractContours", "RenderOverlay", "DescribeModels"),
     "cloudsketch.v1.Retrieval": ("Search", "GetIndexInfo"),
     "cloudsketch.v1.Align": ("Align",),
     "cloudsketch.v1.Session": ("GetSession", "ListIterations", "Export", "Revert"),

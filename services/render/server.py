@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import time
 from dataclasses import replace
 
 from cloudsketch.v1 import render_pb2, render_pb2_grpc
@@ -17,8 +18,10 @@ from services.core.lru import Lru, digest
 from services.core.metrics import ServiceMetrics
 from services.core.model_ref import cloud_from_proto, resolve_model
 from services.core.model_store import ModelStore
+from services.core.plugins import PluginError
 from services.core.server import ServiceBinding
 from services.core.views import cameras_for, view_set
+from services.retrieval import view_inputs
 
 from .config import RenderConfig
 from .contours import extract_contours
@@ -30,7 +33,7 @@ from .worker import RenderWorker
 log = logging.getLogger("cloudsketch.render")
 
 # The calls services.core.admission bounds; the others are cheap and never wait behind them.
-EXPENSIVE = frozenset({"RenderViews", "ExtractContours", "RenderOverlay"})
+EXPENSIVE = frozenset({"RenderViews", "ExtractContours", "RenderOverlay", "DescribeModels"})
 MAX_GRAY = 255  # threshold is a gray level of the 8-bit render
 
 
@@ -69,6 +72,7 @@ class RenderServicer(render_pb2_grpc.RenderServicer):
     ):
         self.config, self.worker, self.store = config, worker, store
         self.views: Lru[render_pb2.RenderedView] = Lru(config.view_cache_size)
+        self.descriptors: Lru = Lru(4)
         self.limits = renderer_limits(config.limits, worker)
         metrics = metrics or ServiceMetrics()
         self.render_seconds = metrics.histogram(
@@ -149,6 +153,41 @@ class RenderServicer(render_pb2_grpc.RenderServicer):
         pose = convert.matrix_from_proto(request.pose if request.HasField("pose") else None)
         rgba = self._on_gl("RenderOverlay", lambda r: render_overlay(r, points, mesh, pose, camera), context)
         return render_pb2.RenderOverlayResponse(image=_image(rgba))
+
+    def DescribeModels(self, request, context):
+        """The index build's per-model work (services.retrieval.view_inputs): GL renders on the worker,
+        line drawings and descriptor inputs on this handler's thread, so that calls overlap."""
+        limits = self.limits
+        if not request.models:
+            raise InvalidArgument("models: give at least one model")
+        check("models", len(request.models), limits.max_models_per_describe, "max_models_per_describe")
+        if request.line_mode not in (render_pb2.LINE_MODE_UNSPECIFIED, *convert.LINE_MODE_NAMES):
+            raise InvalidArgument(f"line_mode {request.line_mode} is not a LineMode")
+        mode = convert.LINE_MODE_NAMES.get(request.line_mode, self.config.line_mode)
+        size = {"width": request.width or 256, "height": request.height or 256}
+        if size != view_inputs.DRAWING_SIZE:  # the database drawings' size is the descriptors' premise
+            raise InvalidArgument(f"width x height must be {view_inputs.DRAWING_SIZE} (the database drawings')")
+        dirs = view_set(request.view_set or self.config.view_set, limits.max_views_per_request)
+        descriptor = self._descriptor(request.descriptor, request.descriptor_params_json)
+        response = render_pb2.DescribeModelsResponse(directions=[convert.vec3_to_proto(d) for d in dirs])
+        for i, ref in enumerate(request.models):
+            mesh, _, name = resolve_model(ref, self.store, limits, f"models[{i}]")
+            start = time.perf_counter()
+            renders = self._on_gl("DescribeModels", lambda r, m=mesh: view_inputs.render_views(r, m, dirs), context)
+            views = view_inputs.describe_renders(renders, mode, descriptor, time.perf_counter() - start)
+            response.models.append(view_inputs.model_to_proto(name, views))
+            check(
+                "response bytes", response.ByteSize(), limits.max_message_bytes, "max_message_bytes: send fewer models"
+            )
+        return response
+
+    def _descriptor(self, name: str, params_json: str):
+        """An unfitted descriptor plugin, kept per (name, params): its filter banks are built once."""
+        spec = view_inputs.DescriptorSpec.from_json(name, params_json)
+        try:
+            return self.descriptors.get((spec.name, spec.params_json), spec.make)
+        except (PluginError, TypeError, ValueError) as exc:
+            raise InvalidArgument(f"descriptor {name!r} with {spec.params_json}: {exc}") from None
 
     def GetViewSet(self, request, context):
         dirs = view_set(request.name or self.config.view_set, self.limits.max_views_per_request)

@@ -17,25 +17,24 @@ import os
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from services.core import plugins
-from services.core.camera import Camera
 from services.core.model_store import ModelEntry, ModelStore
 from services.core.views import view_set as make_view_set
 
 from .backend import IndexBackend, make_backend
-from .descriptor import Descriptor, LocalFeatureDescriptor, descriptor_class, make_descriptor
+from .descriptor import Descriptor, LocalFeatureDescriptor, descriptor_class
 from .index import SketchIndex
 from .records import ModelDrawings
+from .render_pool import RenderPool
+from .view_inputs import DRAWING_SIZE, DescriptorSpec, ModelViews, describe_renders, descriptor_input, render_views
 
 log = logging.getLogger("cloudsketch.index")
-
-DRAWING_SIZE = {"width": 256, "height": 256}  # the database drawings' camera image size
 
 
 @dataclass(frozen=True)
@@ -66,15 +65,11 @@ class BuildReport:
     index: SketchIndex
     models: int
     views_per_model: int
-    render_s: float  # rendering and descriptor inputs, in the workers
-    train_s: float  # the fit and the encoding
-
-
-def descriptor_input(descriptor: Descriptor, drawing: np.ndarray):
-    """What the fit needs of one database drawing: its compact local features, or the drawing."""
-    if isinstance(descriptor, LocalFeatureDescriptor):
-        return descriptor.compact(descriptor.local_features(drawing))
-    return drawing
+    render_s: float  # wall seconds of drawing and descriptor inputs (worker processes or render services)
+    train_s: float  # wall seconds of the fit and the encoding
+    # Seconds per stage summed over the models: draw and describe (where they ran; core-seconds
+    # of the workers), fit and encode (in this process).
+    stages: dict = field(default_factory=dict)
 
 
 def fit_and_index(
@@ -84,8 +79,10 @@ def fit_and_index(
     inputs: Sequence[Sequence],
     view_set_name: str,
     camera_params: dict | None = None,
+    timings: dict | None = None,
 ) -> SketchIndex:
-    """Fit the descriptor on every model's descriptor_input()s (one list per model), then index them."""
+    """Fit the descriptor on every model's descriptor_input()s (one list per model), then index them.
+    timings: receives the seconds of "fit" and "encode"."""
     if not models:
         raise ValueError("index build: no models")
     index = SketchIndex.create(descriptor, backend, view_set_name, camera_params)
@@ -99,14 +96,18 @@ def fit_and_index(
         if descriptor.uses_labels
         else {}
     )
+    start = time.perf_counter()
     if isinstance(descriptor, LocalFeatureDescriptor):
         descriptor.fit_from_features(flat, **labels)
         encode = descriptor.encode_many
     else:
         descriptor.fit(flat, **labels)
         encode = lambda drawings: np.stack([descriptor.compute(d) for d in drawings])  # noqa: E731
+    fitted = time.perf_counter()
     for m, data in zip(models, inputs, strict=True):
         index.add_encoded(m.model_id, m.category, m.source, encode(data), m.directions, m.faces)
+    if timings is not None:
+        timings.update(fit=fitted - start, encode=time.perf_counter() - fitted)
     return index
 
 
@@ -125,6 +126,77 @@ def index_from_drawings(
     return fit_and_index(descriptor, backend, models, inputs, view_set_name, camera_params)
 
 
+@dataclass(frozen=True)
+class BuildPlan:
+    """What a build draws and describes (the configuration resolved once: a full build, a shard and
+    the merge of shards agree on it)."""
+
+    entries: list[ModelEntry]
+    view_set: str
+    drawing: ViewDrawing
+    spec: DescriptorSpec
+
+    @classmethod
+    def of(cls, models: Path, descriptor=None, view_set=None, vocab_size=None, config_path=None) -> BuildPlan:
+        from services.retrieval.server import load_config
+
+        cfg = load_config(config_path)
+        entries = ModelStore(Path(models)).list_models()
+        if not entries:
+            raise ValueError(f"no models found in {models} (expected <Category>/<model>.<ext>)")
+        view_set = view_set or cfg.view_set
+        descriptor = descriptor or cfg.descriptor
+        desc_kw = {"vocab_size": vocab_size or cfg.vocab_size} if _takes(descriptor, "vocab_size") else {}
+        drawing = ViewDrawing.configured(view_set, cfg.line_mode, config_path)
+        return cls(entries, view_set, drawing, DescriptorSpec(descriptor, desc_kw))
+
+    def describe(
+        self,
+        entries: Sequence[ModelEntry] | None = None,
+        workers: int | None = None,
+        render_servers: Sequence[str] = (),
+        send_meshes: bool = False,
+        progress: bool = False,
+    ) -> list[ModelViews]:
+        """Each model's ModelViews (all, or `entries`), in order: drawn and described in local worker
+        processes, or by the render services at `render_servers`."""
+        entries = self.entries if entries is None else list(entries)
+        if render_servers:
+            pool = RenderPool(render_servers, send_meshes=send_meshes)
+            return pool.describe(
+                entries, self.view_set, self.drawing.directions, self.drawing.line_mode, self.spec, progress
+            )
+        return _each_model(
+            entries, self.drawing, _describe_of, self.spec, workers or os.cpu_count() or 1, progress, "render+features"
+        )
+
+    def index(
+        self,
+        entries: Sequence[ModelEntry],
+        described: Sequence[ModelViews],
+        backend: str | None,
+        config_path=None,
+        timings: dict | None = None,
+    ) -> SketchIndex:
+        """The descriptor fitted on the described models, and every one of them encoded into `backend`."""
+        from services.retrieval.server import load_config
+
+        desc = self.spec.make()
+        backend_obj = make_backend(backend or load_config(config_path).backend, desc.dim, load_config(config_path))
+        metas = [ModelDrawings(e.id, e.category, str(e.path), (), self.drawing.directions) for e in entries]
+        inputs = [m.inputs for m in described]
+        return fit_and_index(desc, backend_obj, metas, inputs, self.view_set, self.drawing.camera_params, timings)
+
+
+def stage_seconds(described: Sequence[ModelViews], timings: dict | None = None) -> dict:
+    """Per-stage seconds summed over the models: draw, describe, then fit and encode if timed."""
+    return {
+        "draw": sum(m.draw_s for m in described),
+        "describe": sum(m.describe_s for m in described),
+        **(timings or {}),
+    }
+
+
 def build_index(
     models: Path,
     out: Path,
@@ -135,48 +207,40 @@ def build_index(
     config_path=None,
     vocab_size: int | None = None,
     progress: bool = True,
+    render_servers: Sequence[str] = (),
+    send_meshes: bool = False,
 ) -> BuildReport:
     """Render, describe and index every model of the model store `models`, and write the index to
     `out`. None: the retrieval service's configured descriptor, backend, view set, vocabulary size;
-    the render service's renderer; all cores. progress: a progress bar."""
-    from services.retrieval.server import load_config
-
-    cfg = load_config(config_path)
-    entries = ModelStore(Path(models)).list_models()
-    if not entries:
-        raise ValueError(f"no models found in {models} (expected <Category>/<model>.<ext>)")
-    view_set = view_set or cfg.view_set
-    descriptor = descriptor or cfg.descriptor
-    desc_kw = {"vocab_size": vocab_size or cfg.vocab_size} if _takes(descriptor, "vocab_size") else {}
-    drawing = ViewDrawing.configured(view_set, cfg.line_mode, config_path)
+    the render service's renderer; all cores. render_servers: render services (HOST:PORT or a DNS
+    name) draw and describe instead of local processes (RenderPool; send_meshes: with the models'
+    bytes, else by id from their own model store). progress: a progress bar."""
+    plan = BuildPlan.of(models, descriptor, view_set, vocab_size, config_path)
     start = time.perf_counter()
-    per_model = _each_model(
-        entries, drawing, _inputs_of, (descriptor, desc_kw), workers or os.cpu_count() or 1, progress, "render+features"
-    )
+    described = plan.describe(None, workers, render_servers, send_meshes, progress)
     rendered = time.perf_counter() - start
-
-    desc = make_descriptor(descriptor, **desc_kw)
-    backend_obj = make_backend(backend or cfg.backend, desc.dim, cfg)
     start = time.perf_counter()
-    metas = [ModelDrawings(e.id, e.category, str(e.path), (), drawing.directions) for e in entries]
-    index = fit_and_index(desc, backend_obj, metas, per_model, view_set, drawing.camera_params)
+    timings: dict = {}
+    index = plan.index(plan.entries, described, backend, config_path, timings)
     trained = time.perf_counter() - start
     index.save(out)
+    n_views = len(plan.drawing.directions)
     log.info(
         "indexed %d models x %d views: render+features %.1f s, train+encode %.1f s",
-        len(entries),
-        len(drawing.directions),
+        len(plan.entries),
+        n_views,
         rendered,
         trained,
     )
-    return BuildReport(index, len(entries), len(drawing.directions), rendered, trained)
+    return BuildReport(index, len(plan.entries), n_views, rendered, trained, stage_seconds(described, timings))
 
 
 def render_drawings(
     entries: Sequence[ModelEntry], drawing: ViewDrawing, workers: int, progress: bool = False
 ) -> list[list[np.ndarray]]:
     """Every model's line drawings, one per view direction, drawn in worker processes."""
-    return _each_model(entries, drawing, _drawings_of, None, workers, progress, "render")
+    described = _each_model(entries, drawing, _describe_of, DescriptorSpec("", {}), workers, progress, "render")
+    return [m.inputs for m in described]
 
 
 def _takes(descriptor: str, argument: str) -> bool:
@@ -188,44 +252,33 @@ def _takes(descriptor: str, argument: str) -> bool:
 _worker: dict = {}
 
 
-def _init_worker(drawing: ViewDrawing, descriptor: tuple[str, dict] | None) -> None:
+def _init_worker(drawing: ViewDrawing, spec: DescriptorSpec) -> None:
     import cv2
 
     from services.render.renderer import Renderer
 
     cv2.setNumThreads(1)  # one process per core already
     renderer_cls = plugins.load_class(plugins.RENDERERS, drawing.renderer, Renderer)
-    _worker.update(
-        drawing=drawing,
-        renderer=renderer_cls(platform=drawing.platform),
-        descriptor=None if descriptor is None else make_descriptor(descriptor[0], **descriptor[1]),
-    )
+    _worker.update(drawing=drawing, renderer=renderer_cls(platform=drawing.platform), descriptor=spec.make())
 
 
-def _drawings_of(job: tuple[int, Path]) -> tuple[int, list[np.ndarray]]:
+def _describe_of(job: tuple[int, Path]) -> tuple[int, ModelViews]:
     from services.core.formats import load_mesh
     from services.core.geometry import normalize_mesh
-    from services.render.line_drawing import line_drawing
 
     position, path = job
-    drawing, renderer = _worker["drawing"], _worker["renderer"]
+    drawing = _worker["drawing"]
+    start = time.perf_counter()
     mesh, _ = normalize_mesh(load_mesh(path))
-    return position, [
-        line_drawing(renderer.render(mesh, Camera.from_direction(d, **DRAWING_SIZE)), drawing.line_mode)
-        for d in drawing.directions
-    ]
-
-
-def _inputs_of(job: tuple[int, Path]) -> tuple[int, list]:
-    position, drawings = _drawings_of(job)
-    return position, [descriptor_input(_worker["descriptor"], img) for img in drawings]
+    renders = render_views(_worker["renderer"], mesh, drawing.directions)
+    return position, describe_renders(renders, drawing.line_mode, _worker["descriptor"], time.perf_counter() - start)
 
 
 def _each_model(
     entries: Sequence[ModelEntry],
     drawing: ViewDrawing,
     work: Callable,
-    descriptor: tuple | None,
+    spec: DescriptorSpec,
     workers: int,
     progress: bool,
     what: str,
@@ -238,7 +291,7 @@ def _each_model(
     old = os.environ.get("OMP_NUM_THREADS")
     os.environ["OMP_NUM_THREADS"] = "1"
     try:
-        with ctx.Pool(workers, initializer=_init_worker, initargs=(drawing, descriptor)) as pool:
+        with ctx.Pool(workers, initializer=_init_worker, initargs=(drawing, spec)) as pool:
             bar = tqdm(total=len(jobs), unit="model", desc=what, disable=not progress)
             for position, data in pool.imap_unordered(work, jobs):
                 results[position] = data

@@ -211,6 +211,12 @@ VALID: dict[tuple[str, str], tuple[str, Callable[[Ctx], object]]] = {
         ),
     ),
     ("render", "GetViewSet"): ("alice", lambda c: render_pb2.GetViewSetRequest()),
+    ("render", "DescribeModels"): (
+        "alice",
+        lambda c: render_pb2.DescribeModelsRequest(
+            models=[common_pb2.ModelRef(model_id=c.model_id)], view_set="fibonacci-2", descriptor="galif-bof"
+        ),
+    ),
     ("retrieval", "Search"): (
         "alice",
         lambda c: retrieval_pb2.SearchRequest(sketch=common_pb2.Image(data=c.sketch), k=2),
@@ -482,6 +488,11 @@ def _render_cases(big_mesh: bytes) -> list[Case]:
             **{"cloud": c.cloud, "model": common_pb2.ModelRef(model_id=c.model_id), "camera": _camera(), **kw}
         )
 
+    def describe(c, **kw):
+        return render_pb2.DescribeModelsRequest(
+            **{"models": [common_pb2.ModelRef(model_id=c.model_id)], "view_set": "fibonacci-2", **kw}
+        )
+
     r = lambda method, kind, build, code, **kw: Case("render", method, kind, build, code, **kw)  # noqa: E731
     cases = (
         _model_cases(
@@ -499,8 +510,46 @@ def _render_cases(big_mesh: bytes) -> list[Case]:
             lambda m: render_pb2.RenderOverlayRequest(cloud=_cloud(_sphere_points(100)), model=m, camera=_camera()),
             big_mesh,
         )
+        + _model_cases(
+            "render",
+            "DescribeModels",
+            lambda m: render_pb2.DescribeModelsRequest(models=[m], view_set="fibonacci-2"),
+            big_mesh,
+        )
     )
     return cases + [
+        r("DescribeModels", "missing required field (models)", lambda c: describe(c, models=[]), INVALID),
+        r(
+            "DescribeModels",
+            "too many models",
+            lambda c: describe(
+                c, models=[common_pb2.ModelRef(model_id=c.model_id)] * (LIMITS.max_models_per_describe + 1)
+            ),
+            EXHAUSTED,
+        ),
+        r("DescribeModels", "bad enum (line_mode)", lambda c: describe(c, line_mode=77), INVALID),
+        r("DescribeModels", "bad view-set name", lambda c: describe(c, view_set="no-such-set"), INVALID),
+        r("DescribeModels", "huge view set", lambda c: describe(c, view_set=HUGE_VIEW_SET), EXHAUSTED),
+        r("DescribeModels", "other drawing size", lambda c: describe(c, width=U32_MINUS_ONE, height=1), INVALID),
+        r("DescribeModels", "unknown descriptor", lambda c: describe(c, descriptor="no-such-descriptor"), INVALID),
+        r(
+            "DescribeModels",
+            "malformed JSON (descriptor params)",
+            lambda c: describe(c, descriptor="galif-bof", descriptor_params_json="{vocab"),
+            INVALID,
+        ),
+        r(
+            "DescribeModels",
+            "wrong type of descriptor param",
+            lambda c: describe(c, descriptor="galif-bof", descriptor_params_json='{"vocab_size": "many"}'),
+            INVALID,
+        ),
+        r(
+            "DescribeModels",
+            "unknown descriptor param",
+            lambda c: describe(c, descriptor="galif-bof", descriptor_params_json='{"no_such_param": 1}'),
+            INVALID,
+        ),
         r("RenderViews", "NaN fields (camera)", lambda c: views(c, cameras=[NAN_CAMERA]), INVALID),
         r("RenderViews", "negative size (camera)", lambda c: views(c, cameras=[_huge_camera()]), EXHAUSTED),
         r(

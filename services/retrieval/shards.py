@@ -1,0 +1,199 @@
+"""A large index build in shards: each shard draws and describes its share of the models and
+writes it to a shard directory; the merge fits the descriptor on all of them and writes the index
+(into any backend). `cloudsketch index build --shard I/N --out SHARDS`, then `cloudsketch index
+merge --shards SHARDS --out INDEX`; deploy/k8s/index-sharded runs them as an indexed Job.
+
+Shard I of N takes models I, I + N, I + 2N, ... of the store's listing (each shard a mix of the
+categories); the merge puts them back in the listing's order, so the fit sees what one build
+would: the same index. A shard is two files, written whole then renamed (a retried pod overwrites
+its own): shard-I-of-N.json (what was drawn how, and its models) and shard-I-of-N.pb (one
+length-prefixed DescribedModel message per model).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import struct
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cloudsketch.v1 import render_pb2
+from services.core.model_store import ModelEntry
+
+from .build import BuildPlan, BuildReport, ModelViews, stage_seconds
+from .view_inputs import DescriptorSpec, model_from_proto, model_to_proto
+
+FORMAT = 1
+_LENGTH = struct.Struct("<Q")
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """ "I/N" -> (I, N), 0 <= I < N."""
+    try:
+        i, n = (int(part) for part in text.split("/"))
+    except ValueError:
+        raise ValueError(f"shard {text!r}: expected I/N, e.g. 0/8") from None
+    if not 0 <= i < n:
+        raise ValueError(f"shard {text!r}: need 0 <= I < N")
+    return i, n
+
+
+def _stem(i: int, n: int) -> str:
+    return f"shard-{i:04d}-of-{n:04d}"
+
+
+def _listing_digest(entries: list[ModelEntry]) -> str:
+    """The store's listing the shards were cut from: every shard of one build has the same."""
+    return hashlib.sha256("\n".join(e.id for e in entries).encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class ShardReport:
+    path: Path
+    models: int
+    seconds: float
+    stages: dict
+
+
+def build_shard(
+    plan: BuildPlan,
+    out: Path,
+    shard: tuple[int, int],
+    workers=None,
+    render_servers=(),
+    send_meshes=False,
+    progress=False,
+) -> ShardReport:
+    """Draw and describe shard `shard` = (I, N) of plan's models; write it into directory `out`."""
+    i, n = shard
+    start = time.perf_counter()
+    positions = list(range(i, len(plan.entries), n))
+    entries = [plan.entries[p] for p in positions]
+    described = plan.describe(entries, workers, render_servers, send_meshes, progress) if entries else []
+    header = {
+        "format": FORMAT,
+        "shard": [i, n],
+        "view_set": plan.view_set,
+        "line_mode": plan.drawing.line_mode,
+        "directions": np.asarray(plan.drawing.directions).tolist(),
+        "camera_params": plan.drawing.camera_params,
+        "descriptor": {"name": plan.spec.name, "params": plan.spec.params},
+        "listing": {"models": len(plan.entries), "sha256": _listing_digest(plan.entries)},
+        "models": [
+            {"position": p, "id": e.id, "category": e.category, "source": str(e.path)}
+            for p, e in zip(positions, entries, strict=True)
+        ],
+    }
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = _stem(i, n)
+    _write_atomic(
+        out / f"{stem}.pb", b"".join(_framed(model_to_proto(e.id, m)) for e, m in zip(entries, described, strict=True))
+    )
+    _write_atomic(out / f"{stem}.json", json.dumps(header).encode())  # last: its presence marks the shard done
+    return ShardReport(out / f"{stem}.json", len(entries), time.perf_counter() - start, stage_seconds(described))
+
+
+def _framed(msg) -> bytes:
+    data = msg.SerializeToString()
+    return _LENGTH.pack(len(data)) + data
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def _read_models(path: Path, header: dict) -> list[ModelViews]:
+    data, views, out, at = path.read_bytes(), len(header["directions"]), [], 0
+    while at < len(data):
+        if at + _LENGTH.size > len(data):
+            raise ValueError(f"{path}: truncated")
+        (size,) = _LENGTH.unpack_from(data, at)
+        at += _LENGTH.size
+        if at + size > len(data):
+            raise ValueError(f"{path}: truncated")
+        out.append(model_from_proto(render_pb2.DescribedModel.FromString(data[at : at + size]), views))
+        at += size
+    if len(out) != len(header["models"]):
+        raise ValueError(f"{path}: {len(out)} models, its header lists {len(header['models'])}")
+    return out
+
+
+def missing_shards(shards: Path) -> tuple[int, list[int]]:
+    """(N, the shard numbers not written yet); N = 0 when no shard is there."""
+    headers = sorted(Path(shards).glob("shard-*-of-*.json"))
+    if not headers:
+        return 0, []
+    n = int(headers[0].stem.rsplit("-", 1)[1])
+    done = {int(h.stem.split("-")[1]) for h in headers if h.stem.endswith(f"-of-{n:04d}")}
+    return n, [i for i in range(n) if i not in done]
+
+
+def wait_for_shards(shards: Path, wait_s: float, poll_s: float = 5.0) -> None:
+    """Until every shard of the build in `shards` is written (an indexed Job's pods finish in any
+    order); raises after wait_s seconds, naming those still missing."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        n, missing = missing_shards(shards)
+        if n and not missing:
+            return
+        if time.monotonic() >= deadline:
+            what = f"shards {missing} of {n}" if n else "any shard"
+            raise ValueError(f"{shards}: {what} not written after {wait_s:.0f} s")
+        time.sleep(poll_s)
+
+
+def merge_shards(shards: Path, out: Path, backend: str | None = None, config_path=None) -> BuildReport:
+    """Fit the descriptor on every shard's models, encode them all into `backend` (None: the
+    retrieval service's), write the index to `out`."""
+    n, missing = missing_shards(shards)
+    if not n or missing:
+        raise ValueError(
+            f"{shards}: " + (f"shards {missing} of {n} are missing" if n else "no shards (shard-I-of-N.json)")
+        )
+    headers = [json.loads((Path(shards) / f"{_stem(i, n)}.json").read_text()) for i in range(n)]
+    first = headers[0]
+    for key in ("format", "view_set", "line_mode", "directions", "camera_params", "descriptor", "listing"):
+        differ = [h["shard"][0] for h in headers if h[key] != first[key]]
+        if differ:
+            raise ValueError(f"{shards}: shards {differ} differ from shard 0 in {key} (not one build's shards)")
+    rows = sorted(
+        (
+            (m, views)
+            for h in headers
+            for m, views in zip(
+                h["models"], _read_models(Path(shards) / f"{_stem(h['shard'][0], n)}.pb", h), strict=True
+            )
+        ),
+        key=lambda row: row[0]["position"],
+    )
+    if [m["position"] for m, _ in rows] != list(range(first["listing"]["models"])):
+        raise ValueError(f"{shards}: the shards do not hold every model of the listing once")
+    entries = [
+        ModelEntry(m["id"], m["category"], Path(m["source"]), Path(m["source"]).suffix.lstrip(".")) for m, _ in rows
+    ]
+    described = [views for _, views in rows]
+    plan = _plan_of(first, entries)
+    start = time.perf_counter()
+    timings: dict = {}
+    index = plan.index(entries, described, backend, config_path, timings)
+    trained = time.perf_counter() - start
+    index.save(out)
+    return BuildReport(
+        index, len(entries), len(plan.drawing.directions), 0.0, trained, stage_seconds(described, timings)
+    )
+
+
+def _plan_of(header: dict, entries: list[ModelEntry]) -> BuildPlan:
+    from .build import ViewDrawing
+
+    drawing = ViewDrawing("", "", np.asarray(header["directions"], dtype=np.float64), header["line_mode"])
+    spec = DescriptorSpec(header["descriptor"]["name"], header["descriptor"]["params"])
+    return BuildPlan(entries, header["view_set"], drawing, spec)
