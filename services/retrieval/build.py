@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -135,6 +136,7 @@ class BuildPlan:
     view_set: str
     drawing: ViewDrawing
     spec: DescriptorSpec
+    config: Any  # the retrieval service's RetrievalConfig: its backend and credentials
 
     @classmethod
     def of(cls, models: Path, descriptor=None, view_set=None, vocab_size=None, config_path=None) -> BuildPlan:
@@ -148,7 +150,7 @@ class BuildPlan:
         descriptor = descriptor or cfg.descriptor
         desc_kw = {"vocab_size": vocab_size or cfg.vocab_size} if _takes(descriptor, "vocab_size") else {}
         drawing = ViewDrawing.configured(view_set, cfg.line_mode, config_path)
-        return cls(entries, view_set, drawing, DescriptorSpec(descriptor, desc_kw))
+        return cls(entries, view_set, drawing, DescriptorSpec(descriptor, desc_kw), cfg)
 
     def describe(
         self,
@@ -162,7 +164,7 @@ class BuildPlan:
         processes, or by the render services at `render_servers`."""
         entries = self.entries if entries is None else list(entries)
         if render_servers:
-            pool = RenderPool(render_servers, send_meshes=send_meshes)
+            pool = RenderPool(render_servers, send_meshes=send_meshes, config=self.config)
             return pool.describe(
                 entries, self.view_set, self.drawing.directions, self.drawing.line_mode, self.spec, progress
             )
@@ -171,18 +173,12 @@ class BuildPlan:
         )
 
     def index(
-        self,
-        entries: Sequence[ModelEntry],
-        described: Sequence[ModelViews],
-        backend: str | None,
-        config_path=None,
-        timings: dict | None = None,
+        self, entries: Sequence[ModelEntry], described: Sequence[ModelViews], backend: str | None, timings=None
     ) -> SketchIndex:
-        """The descriptor fitted on the described models, and every one of them encoded into `backend`."""
-        from services.retrieval.server import load_config
-
+        """The descriptor fitted on the described models, and every one of them encoded into `backend`
+        (None: the configured one); timings: as fit_and_index's."""
         desc = self.spec.make()
-        backend_obj = make_backend(backend or load_config(config_path).backend, desc.dim, load_config(config_path))
+        backend_obj = make_backend(backend or self.config.backend, desc.dim, self.config)
         metas = [ModelDrawings(e.id, e.category, str(e.path), (), self.drawing.directions) for e in entries]
         inputs = [m.inputs for m in described]
         return fit_and_index(desc, backend_obj, metas, inputs, self.view_set, self.drawing.camera_params, timings)
@@ -221,7 +217,7 @@ def build_index(
     rendered = time.perf_counter() - start
     start = time.perf_counter()
     timings: dict = {}
-    index = plan.index(plan.entries, described, backend, config_path, timings)
+    index = plan.index(plan.entries, described, backend, timings)
     trained = time.perf_counter() - start
     index.save(out)
     n_views = len(plan.drawing.directions)

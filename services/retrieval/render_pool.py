@@ -12,6 +12,7 @@ its model goes to the others; any other failure stops the build, naming the mode
 from __future__ import annotations
 
 import logging
+import os
 import threading
 from collections import deque
 from collections.abc import Sequence
@@ -21,7 +22,8 @@ import numpy as np
 from tqdm import tqdm
 
 from cloudsketch.v1 import common_pb2, render_pb2, render_pb2_grpc
-from services.core.client import make_channel
+from services.core.auth import TOKEN_ENV
+from services.core.client import make_channel, service_channel
 from services.core.convert import LINE_MODE_ENUMS
 from services.core.model_store import ModelEntry
 
@@ -44,14 +46,26 @@ class RenderPool:
         calls: int = DEFAULT_CALLS,
         send_meshes: bool = False,
         timeout_s: float = DEFAULT_TIMEOUT_S,
+        config=None,
     ):
         """send_meshes: the models' bytes travel in the calls; else their ids, read by each render
-        service from its own model store (CLOUDSKETCH_RENDER_MODEL_DIR: the same shared store)."""
+        service from its own model store (CLOUDSKETCH_RENDER_MODEL_DIR: the same shared store).
+        config: the retrieval service's (RetrievalConfig): with a signing key and no CLOUDSKETCH_TOKEN,
+        the build calls as a service does (its own signed token, the service's TLS files: a Job in
+        the cluster); else as a client (CLOUDSKETCH_TOKEN, CLOUDSKETCH_CA)."""
         if not addresses:
             raise ValueError("render pool: no render service addresses")
         if calls < 1:
             raise ValueError(f"render pool: calls per server must be >= 1, got {calls}")
         self.addresses, self.calls, self.send_meshes, self.timeout_s = list(addresses), calls, send_meshes, timeout_s
+        self.config = config
+
+    def channel(self, address: str) -> grpc.Channel:
+        auth = getattr(self.config, "auth", None)
+        signs = auth is not None and not auth.disabled and (auth.secret or auth.secret_file or auth.private_key_file)
+        if signs and not os.environ.get(TOKEN_ENV):
+            return service_channel(address, self.config, "index-build")
+        return make_channel(address)
 
     def describe(
         self,
@@ -96,7 +110,7 @@ class _Run:
         self.bar = tqdm(total=len(self.entries), unit="model", desc="render services", disable=not progress)
 
     def wait(self) -> list[ModelViews]:
-        channels = [make_channel(a) for a in self.pool.addresses]
+        channels = [self.pool.channel(a) for a in self.pool.addresses]
         try:
             threads = [
                 threading.Thread(target=self._serve, args=(render_pb2_grpc.RenderStub(ch), address), daemon=True)

@@ -180,10 +180,10 @@ def merge_shards(shards: Path, out: Path, backend: str | None = None, config_pat
         ModelEntry(m["id"], m["category"], Path(m["source"]), Path(m["source"]).suffix.lstrip(".")) for m, _ in rows
     ]
     described = [views for _, views in rows]
-    plan = _plan_of(first, entries)
+    plan = _plan_of(first, entries, config_path)
     start = time.perf_counter()
     timings: dict = {}
-    index = plan.index(entries, described, backend, config_path, timings)
+    index = plan.index(entries, described, backend, timings)
     trained = time.perf_counter() - start
     index.save(out)
     return BuildReport(
@@ -191,9 +191,10 @@ def merge_shards(shards: Path, out: Path, backend: str | None = None, config_pat
     )
 
 
-def _plan_of(header: dict, entries: list[ModelEntry]) -> BuildPlan:
+def _plan_of(header: dict, entries: list[ModelEntry], config_path) -> BuildPlan:
     from .build import ViewDrawing
+    from .server import load_config
 
     drawing = ViewDrawing("", "", np.asarray(header["directions"], dtype=np.float64), header["line_mode"])
     spec = DescriptorSpec(header["descriptor"]["name"], header["descriptor"]["params"])
-    return BuildPlan(entries, header["view_set"], drawing, spec)
+    return BuildPlan(entries, header["view_set"], drawing, spec, load_config(config_path))

@@ -561,6 +561,7 @@ def test_init_index_seeds_and_builds_an_index_retrieval_can_load(services, tmp_p
 
 # --- deploy/k8s: the same services, settings and ports as the compose file ---------------------------
 K8S = ROOT / "deploy" / "k8s"
+K8S_SHARDED = ROOT / "deploy" / "k8s-index-sharded"  # an overlay: the same stack, its index built in shards
 
 
 @pytest.fixture(scope="module")
@@ -708,23 +709,29 @@ def schema_errors(docs) -> list[str]:
     return errors  # an unknown kind or apiVersion raises SchemaNotFoundError: the test fails on it
 
 
-@pytest.fixture(scope="module")
-def rendered(tmp_path_factory) -> list[dict]:
-    """`kubectl kustomize` of a copy of deploy/k8s with throwaway credentials (no network needed)."""
+def kustomized(tmp_path_factory, overlay: str = "k8s") -> list[dict]:
+    """`kubectl kustomize` of a copy of deploy/k8s (and its overlays beside it) with throwaway
+    credentials (no network needed), rendered from deploy/<overlay>."""
     import shutil
 
     yaml = pytest.importorskip("yaml", reason="PyYAML is in the dev extra: pip install -e '.[dev]'")
     kubectl = shutil.which("kubectl")
     if kubectl is None:
         pytest.skip("kubectl is not installed: the kustomize render is checked where it is")
-    copy = tmp_path_factory.mktemp("k8s") / "k8s"
-    shutil.copytree(K8S, copy, ignore=shutil.ignore_patterns("credentials"))
+    deploy = tmp_path_factory.mktemp("deploy")
+    for tree in (K8S, K8S_SHARDED):
+        shutil.copytree(tree, deploy / tree.name, ignore=shutil.ignore_patterns("credentials"))
     for name in CREDENTIAL_FILES:
-        (copy / "credentials" / name).parent.mkdir(parents=True, exist_ok=True)
-        (copy / "credentials" / name).write_text(f"throwaway {name}")
-    out = subprocess.run([kubectl, "kustomize", str(copy)], capture_output=True, text=True, timeout=120)
+        (deploy / "k8s" / "credentials" / name).parent.mkdir(parents=True, exist_ok=True)
+        (deploy / "k8s" / "credentials" / name).write_text(f"throwaway {name}")
+    out = subprocess.run([kubectl, "kustomize", str(deploy / overlay)], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     return [doc for doc in yaml.safe_load_all(out.stdout) if doc]
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory) -> list[dict]:
+    return kustomized(tmp_path_factory)
 
 
 def manifests(k8s) -> list[dict]:
@@ -887,3 +894,76 @@ def test_k8s_redis_requires_the_password_session_sends(k8s):
     variable = re.fullmatch(r"\$\((\w+)\)", url.password).group(1)
     assert session_secrets[variable] == redis_secrets["REDISCLI_AUTH"]
     assert names.index(variable) < names.index("CLOUDSKETCH_REDIS_URL"), "Kubernetes expands earlier variables only"
+
+
+# --- deploy/k8s-index-sharded: the index built by an indexed Job of shards and a merge Job ----------
+@pytest.fixture(scope="module")
+def sharded(tmp_path_factory) -> dict[tuple[str, str], dict]:
+    return {(d["kind"], d["metadata"]["name"]): d for d in kustomized(tmp_path_factory, K8S_SHARDED.name)}
+
+
+def _args(container: dict) -> dict[str, str]:
+    """--name=value arguments of a container (the overlay's Jobs write them so)."""
+    return dict(a[2:].split("=", 1) for a in container["args"] if a.startswith("--") and "=" in a)
+
+
+def test_sharded_overlay_renders_offline_validates_and_replaces_the_one_pod_build(sharded, rendered):
+    assert not schema_errors(list(sharded.values()))
+    base = {(d["kind"], d["metadata"]["name"]) for d in rendered}
+    assert set(sharded) == base - {("Job", "cloudsketch-index")} | {
+        ("Job", "cloudsketch-index-shards"),
+        ("Job", "cloudsketch-index-merge"),
+    }
+    secrets = {name for kind, name in sharded if kind == "Secret"}
+    for job in ("cloudsketch-index-shards", "cloudsketch-index-merge"):
+        spec = sharded[("Job", job)]["spec"]["template"]["spec"]
+        assert all(v["secret"]["secretName"] in secrets for v in spec["volumes"] if "secret" in v)
+        assert (
+            spec["containers"][0]["image"]
+            == sharded[("Deployment", "render")]["spec"]["template"]["spec"]["containers"][0]["image"]
+        ), f"{job}: not the services' image"
+
+
+def test_shard_pods_take_their_completion_index_as_their_shard_of_the_job_s_count(sharded):
+    from clients.cli.main import build_parser
+    from services.retrieval.shards import parse_shard
+
+    job = sharded[("Job", "cloudsketch-index-shards")]["spec"]
+    assert job["completionMode"] == "Indexed"
+    container = job["template"]["spec"]["containers"][0]
+    env = {e["name"]: e for e in container["env"]}
+    shard = _args(container)["shard"]
+    variable, count = re.fullmatch(r"\$\((\w+)\)/(\d+)", shard).groups()
+    assert int(count) == job["completions"] >= job["parallelism"]
+    field = env[variable]["valueFrom"]["fieldRef"]["fieldPath"]
+    assert field == "metadata.annotations['batch.kubernetes.io/job-completion-index']"
+    for i in range(job["completions"]):  # what each pod runs parses, and names its own shard
+        args = build_parser().parse_args([a.replace(f"$({variable})", str(i)) for a in container["args"]])
+        assert parse_shard(args.shard) == (i, job["completions"]) and args.func.__name__ == "_index_build"
+
+
+def test_shards_draw_on_render_which_admits_them_and_the_merge_writes_what_retrieval_loads(sharded):
+    shards = sharded[("Job", "cloudsketch-index-shards")]["spec"]["template"]
+    merge = sharded[("Job", "cloudsketch-index-merge")]["spec"]["template"]
+    shard_args, merge_args = _args(shards["spec"]["containers"][0]), _args(merge["spec"]["containers"][0])
+    host, port = split_address(shard_args["render-server"].removeprefix("dns:///"))
+    render = sharded[("Service", host)]
+    assert render["spec"]["clusterIP"] == "None" and port == render["spec"]["ports"][0]["port"]
+    policy = sharded[("NetworkPolicy", "render")]["spec"]["ingress"][0]["from"]
+    assert {
+        "podSelector": {
+            "matchLabels": {"app.kubernetes.io/name": shards["metadata"]["labels"]["app.kubernetes.io/name"]}
+        }
+    } in policy
+    assert merge_args["shards"] == shard_args["out"] and float(merge_args["wait"]) > 0
+    retrieval = sharded[("Deployment", "retrieval")]["spec"]["template"]["spec"]["containers"][0]
+    assert merge_args["out"] == container_env(retrieval)[0]["CLOUDSKETCH_RETRIEVAL_INDEX_DIR"]
+    for template in (shards, merge):  # both see the index volume where retrieval mounts it
+        mounts = {m["name"]: m["mountPath"] for m in template["spec"]["containers"][0]["volumeMounts"]}
+        assert mounts["index"] == "/data/index"
+
+
+@pytest.mark.parametrize("name", ["cloudsketch-index-shards", "cloudsketch-index-merge"])
+def test_sharded_jobs_have_resources_and_run_unprivileged(sharded, name):
+    test_k8s_containers_have_resources_and_run_unprivileged(sharded, "Job", name)
+    test_k8s_root_filesystems_are_read_only_with_scratch_space(sharded, "Job", name)
