@@ -13,6 +13,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .sketch_norm import thinned
+
 _3x3 = np.ones((3, 3), np.uint8)
 
 
@@ -35,7 +37,7 @@ def doodle_abstraction(drawing: np.ndarray, thin_fraction: float = 0.04) -> np.n
     thin = silhouette & (1 - cv2.dilate(thick, _3x3))
     lines = (thick - cv2.erode(thick, _3x3)) > 0
     if thin.any():
-        lines |= cv2.ximgproc.thinning(thin * 255) > 0
+        lines |= thinned(thin > 0)
     # A 2 px pen closes the one-pixel gap where a centre line leaves an outline.
     return np.where(cv2.dilate(lines.astype(np.uint8), np.ones((2, 2), np.uint8)) > 0, 0, 255).astype(np.uint8)
 

@@ -134,8 +134,22 @@ def _place_nearest(mask: np.ndarray, size: int) -> np.ndarray:
 
 
 def _skeleton(coverage: np.ndarray, level: float) -> np.ndarray:
-    binary = (coverage > level).astype(np.uint8) * 255
-    return cv2.ximgproc.thinning(binary, thinningType=cv2.ximgproc.THINNING_GUOHALL) > 0
+    return thinned(coverage > level, cv2.ximgproc.THINNING_GUOHALL)
+
+
+def thinned(mask: np.ndarray, kind: int = cv2.ximgproc.THINNING_ZHANGSUEN) -> np.ndarray:
+    """OpenCV's thinning of a boolean mask, run on the strokes' box and a 1-pixel border only: the
+    same skeleton (thinning looks at 3x3 neighbourhoods of stroke pixels), in a fraction of the time."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    out = np.zeros(mask.shape, dtype=bool)
+    if rows.size == 0:
+        return out
+    cols = np.flatnonzero(mask.any(axis=0))
+    r0, r1 = max(rows[0] - 1, 0), min(rows[-1] + 2, mask.shape[0])
+    c0, c1 = max(cols[0] - 1, 0), min(cols[-1] + 2, mask.shape[1])
+    box = mask[r0:r1, c0:c1].astype(np.uint8) * 255
+    out[r0:r1, c0:c1] = cv2.ximgproc.thinning(box, thinningType=kind) > 0
+    return out
 
 
 def _thin_canvas(crop: np.ndarray, size: int, content: int, stroke_width: int) -> np.ndarray:

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from services.retrieval.sketch_norm import normalize_sketch
+from services.retrieval.sketch_norm import normalize_sketch, thinned
 
 from .test_retrieval_shapes import draw
 
@@ -114,3 +114,18 @@ def test_bad_parameters_are_refused():
         normalize_sketch(draw("circle"), margin=0.5)
     with pytest.raises(ValueError, match="stroke_width"):
         normalize_sketch(draw("circle"), stroke_width=0)
+
+
+@pytest.mark.parametrize("kind", ["GUOHALL", "ZHANGSUEN"])
+def test_thinning_in_the_strokes_box_is_thinning_of_the_whole_image(kind):
+    kind = getattr(cv2.ximgproc, f"THINNING_{kind}")
+    rng = np.random.default_rng(3)
+    for case in range(40):
+        img = np.zeros((128, 160), np.uint8)
+        for _ in range(rng.integers(1, 6)):  # thick pen strokes, some running off the page's edges
+            pts = rng.integers(-20, 180, size=(rng.integers(2, 6), 2)).astype(np.int32)
+            cv2.polylines(img, [pts], bool(rng.integers(2)), 255, int(rng.integers(1, 9)))
+        if case == 0:
+            img[:] = 0  # no strokes at all
+        want = cv2.ximgproc.thinning(img, thinningType=kind) > 0
+        assert np.array_equal(thinned(img > 0, kind), want), case
