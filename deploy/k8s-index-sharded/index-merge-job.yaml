@@ -34,7 +34,7 @@ spec:
             # faiss-flat keeps the vectors in the index volume; milvus in a Milvus server (deploy/README.md)
             - {name: CLOUDSKETCH_RETRIEVAL_BACKEND, value: faiss-flat}
             - {name: CLOUDSKETCH_MILVUS_URI, value: "http://milvus:19530"}
-          resources:  # holds every model's descriptor inputs and trains the network on all cores
+          resources:  # holds every model's descriptor inputs (about 9 MB a model with galif-cnn) and trains on all cores
             requests: {cpu: "2", memory: 8Gi}
             limits: {cpu: "4", memory: 16Gi}
           securityContext:

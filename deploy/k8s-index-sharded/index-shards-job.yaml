@@ -46,7 +46,9 @@ spec:
             - {name: CLOUDSKETCH_TLS_KEY_FILE, value: /data/credentials/tls/tls.key}
             - {name: CLOUDSKETCH_TLS_CA_FILE, value: /data/credentials/tls/ca.pem}
             - {name: CLOUDSKETCH_RETRIEVAL_MODEL_DIR, value: /data/models}
-          resources:  # waits on render; holds its shard's descriptor inputs (a few MB per model)
+          # Waits on render; holds its shard's descriptor inputs until it writes them: about 9 MB a model
+          # with galif-cnn, so 4Gi holds some 400 models (more shards for a larger store).
+          resources:
             requests: {cpu: 250m, memory: 1Gi}
             limits: {cpu: "1", memory: 4Gi}
           securityContext:

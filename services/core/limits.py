@@ -50,7 +50,7 @@ class Limits:
     max_views_per_request: int = 512
     max_models_per_add: int = 64  # models in one AddModels request
     # Models in one DescribeModels request: each is every view drawn and described (seconds of CPU,
-    # and megabytes of answer: galif-cnn's inputs are about 4 MB for 142 views).
+    # and megabytes of answer: galif-cnn's inputs are about 9 MB for 142 views).
     max_models_per_describe: int = 8
     # Read from CLOUDSKETCH_LIMITS_* / [limits] by services.core.config.
     # Each side of a rendered image: GL drivers refuse renderbuffers past their own

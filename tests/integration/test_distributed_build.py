@@ -164,3 +164,25 @@ def test_an_answer_over_the_message_limit_is_refused_by_size(store, channel_to):
                 timeout=120,
             )
     assert_status(excinfo, grpc.StatusCode.RESOURCE_EXHAUSTED, "max_message_bytes", "fewer models")
+
+
+def test_the_cli_builds_shards_and_merges_them(store, tmp_path, capsys):
+    from clients.cli.main import main
+
+    shards, small = (
+        tmp_path / "shards",
+        ["--descriptor", "galif-bof", "--view-set", "fibonacci-2", "--vocab-size", "16"],
+    )
+    for i in range(2):
+        assert (
+            main(
+                ["index", "build", "--models", str(store), "--out", str(shards), "--shard", f"{i}/2", "--json", *small]
+            )
+            == 0
+        )
+        assert json.loads(capsys.readouterr().out)["models"] == 3
+    assert main(["index", "merge", "--shards", str(shards), "--out", str(tmp_path / "index"), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["models"] == 6 and set(summary["stages_s"]) == {"draw", "describe", "fit", "encode"}
+    with pytest.raises(SystemExit, match=r"index build: shard '2/2': need 0 <= I < N"):
+        main(["index", "build", "--models", str(store), "--out", str(shards), "--shard", "2/2", *small])
