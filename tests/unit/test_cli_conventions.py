@@ -14,6 +14,7 @@ from clients.cli.main import build_parser, main
 
 RESULT_COMMANDS = (
     ["index", "build", "--models", "m", "--out", "o"],
+    ["index", "merge", "--shards", "s", "--out", "o"],
     ["index", "calibrate", "--index", "i", "--sketches", "s"],
     ["demo"],
     ["eval", "loop"],
