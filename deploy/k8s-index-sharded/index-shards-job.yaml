@@ -46,11 +46,10 @@ spec:
             - {name: CLOUDSKETCH_TLS_KEY_FILE, value: /data/credentials/tls/tls.key}
             - {name: CLOUDSKETCH_TLS_CA_FILE, value: /data/credentials/tls/ca.pem}
             - {name: CLOUDSKETCH_RETRIEVAL_MODEL_DIR, value: /data/models}
-          # Waits on render; holds its shard's descriptor inputs until it writes them: about 9 MB a model
-          # with galif-cnn, so 4Gi holds some 400 models (more shards for a larger store).
+          # Waits on render and writes each model's descriptor inputs (about 9 MB with galif-cnn) as it comes.
           resources:
-            requests: {cpu: 250m, memory: 1Gi}
-            limits: {cpu: "1", memory: 4Gi}
+            requests: {cpu: 250m, memory: 512Mi}
+            limits: {cpu: "1", memory: 2Gi}
           securityContext:
             allowPrivilegeEscalation: false
             readOnlyRootFilesystem: true

@@ -159,18 +159,19 @@ class BuildPlan:
         render_servers: Sequence[str] = (),
         send_meshes: bool = False,
         progress: bool = False,
-    ) -> list[ModelViews]:
+        sink: Callable[[int, ModelViews], None] | None = None,
+    ) -> list:
         """Each model's ModelViews (all, or `entries`), in order: drawn and described in local worker
-        processes, or by the render services at `render_servers`."""
+        processes, or by the render services at `render_servers`. With `sink`, each is handed to
+        sink(position, views) as it is done instead (memory for one model at a time)."""
         entries = self.entries if entries is None else list(entries)
         if render_servers:
             pool = RenderPool(render_servers, send_meshes=send_meshes, config=self.config)
             return pool.describe(
-                entries, self.view_set, self.drawing.directions, self.drawing.line_mode, self.spec, progress
+                entries, self.view_set, self.drawing.directions, self.drawing.line_mode, self.spec, progress, sink
             )
-        return _each_model(
-            entries, self.drawing, _describe_of, self.spec, workers or os.cpu_count() or 1, progress, "render+features"
-        )
+        workers = workers or os.cpu_count() or 1
+        return _each_model(entries, self.drawing, _describe_of, self.spec, workers, progress, "render+features", sink)
 
     def index(
         self, entries: Sequence[ModelEntry], described: Sequence[ModelViews], backend: str | None, timings=None
@@ -278,8 +279,10 @@ def _each_model(
     workers: int,
     progress: bool,
     what: str,
+    sink: Callable | None = None,
 ) -> list:
-    """work((position, mesh path)) of every model in worker processes, in the entries' order."""
+    """work((position, mesh path)) of every model in worker processes, in the entries' order (or each
+    handed to sink(position, result) as it is done)."""
     jobs = [(i, e.path) for i, e in enumerate(entries)]
     results: list = [None] * len(jobs)
     # Spawned workers: a fresh process has no GL or OpenMP state inherited from this one.
@@ -290,7 +293,10 @@ def _each_model(
         with ctx.Pool(workers, initializer=_init_worker, initargs=(drawing, spec)) as pool:
             bar = tqdm(total=len(jobs), unit="model", desc=what, disable=not progress)
             for position, data in pool.imap_unordered(work, jobs):
-                results[position] = data
+                if sink is None:
+                    results[position] = data
+                else:
+                    sink(position, data)
                 bar.update()
             bar.close()
     finally:

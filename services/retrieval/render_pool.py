@@ -15,7 +15,7 @@ import logging
 import os
 import threading
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import grpc
 import numpy as np
@@ -75,9 +75,11 @@ class RenderPool:
         line_mode: str,
         spec: DescriptorSpec,
         progress: bool = False,
-    ) -> list[ModelViews]:
-        """Every entry's ModelViews, in the entries' order."""
-        run = _Run(self, entries, view_set, directions, line_mode, spec, progress)
+        sink: Callable[[int, ModelViews], None] | None = None,
+    ) -> list[ModelViews | None]:
+        """Every entry's ModelViews, in the entries' order; with `sink`, each is handed to
+        sink(position, views) as it arrives (one at a time) and not kept."""
+        run = _Run(self, entries, view_set, directions, line_mode, spec, progress, sink)
         return run.wait()
 
     def request(self, entry: ModelEntry, view_set: str, line_mode: str, spec: DescriptorSpec):
@@ -98,18 +100,19 @@ class RenderPool:
 class _Run:
     """One describe(): a queue of models, `calls` threads per address taking from it."""
 
-    def __init__(self, pool: RenderPool, entries, view_set, directions, line_mode, spec, progress):
+    def __init__(self, pool: RenderPool, entries, view_set, directions, line_mode, spec, progress, sink):
         self.pool, self.entries, self.directions = pool, list(entries), np.asarray(directions)
         self.args = (view_set, line_mode, spec)
         self.jobs: deque[int] = deque(range(len(self.entries)))
         self.results: list[ModelViews | None] = [None] * len(self.entries)
+        self.sink = sink
         self.pending = len(self.entries)
         self.down: set[str] = set()
         self.error: Exception | None = None
         self.cv = threading.Condition()
         self.bar = tqdm(total=len(self.entries), unit="model", desc="render services", disable=not progress)
 
-    def wait(self) -> list[ModelViews]:
+    def wait(self) -> list[ModelViews | None]:
         channels = [self.pool.channel(a) for a in self.pool.addresses]
         try:
             threads = [
@@ -129,7 +132,7 @@ class _Run:
             raise self.error
         if self.pending:
             raise RenderServiceError(f"render services {', '.join(sorted(self.down))} are unavailable")
-        return self.results  # type: ignore[return-value]
+        return self.results
 
     def _next(self, address: str) -> int | None:
         with self.cv:
@@ -152,7 +155,10 @@ class _Run:
                 self._fail(RenderServiceError(f"render service {address}, model {entry.id}: {exc}"))
                 return
             with self.cv:
-                self.results[position] = views
+                if self.sink is None:
+                    self.results[position] = views
+                else:
+                    self.sink(position, views)
                 self.pending -= 1
                 self.cv.notify_all()
             self.bar.update()

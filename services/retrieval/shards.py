@@ -74,7 +74,27 @@ def build_shard(
     start = time.perf_counter()
     positions = list(range(i, len(plan.entries), n))
     entries = [plan.entries[p] for p in positions]
-    described = plan.describe(entries, workers, render_servers, send_meshes, progress) if entries else []
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = _stem(i, n)
+    written: list[int] = []  # the models' order in the .pb file: as they are done
+    stages = {"draw": 0.0, "describe": 0.0}
+    tmp = out / f".{stem}.pb.{os.getpid()}.tmp"
+    try:
+        with open(tmp, "wb") as pb:
+
+            def sink(k: int, views: ModelViews) -> None:  # each model written as it comes: bounded memory
+                pb.write(_framed(model_to_proto(entries[k].id, views)))
+                written.append(k)
+                stages["draw"] += views.draw_s
+                stages["describe"] += views.describe_s
+
+            if entries:
+                plan.describe(entries, workers, render_servers, send_meshes, progress, sink)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    os.replace(tmp, out / f"{stem}.pb")
     header = {
         "format": FORMAT,
         "shard": [i, n],
@@ -85,18 +105,17 @@ def build_shard(
         "descriptor": {"name": plan.spec.name, "params": plan.spec.params},
         "listing": {"models": len(plan.entries), "sha256": _listing_digest(plan.entries)},
         "models": [
-            {"position": p, "id": e.id, "category": e.category, "source": str(e.path)}
-            for p, e in zip(positions, entries, strict=True)
+            {
+                "position": positions[k],
+                "id": entries[k].id,
+                "category": entries[k].category,
+                "source": str(entries[k].path),
+            }
+            for k in written
         ],
     }
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    stem = _stem(i, n)
-    _write_atomic(
-        out / f"{stem}.pb", b"".join(_framed(model_to_proto(e.id, m)) for e, m in zip(entries, described, strict=True))
-    )
     _write_atomic(out / f"{stem}.json", json.dumps(header).encode())  # last: its presence marks the shard done
-    return ShardReport(out / f"{stem}.json", len(entries), time.perf_counter() - start, stage_seconds(described))
+    return ShardReport(out / f"{stem}.json", len(entries), time.perf_counter() - start, stages)
 
 
 def _framed(msg) -> bytes:
