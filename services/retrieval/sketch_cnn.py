@@ -1,7 +1,9 @@
 """A small convolutional network trained on the CPU from the database's own contour drawings.
 
-No downloaded weights: `cloudsketch index build` trains it on every rendered view of every
-model, labelled with the model's category and with the model itself (two cosine-softmax heads on
+No downloaded weights: training starts from the project's own doodle encoder (pretrained="doodles":
+the network pre-trained on Quick, Draw! doodles of other words by bench.pretrain_sketch,
+services.retrieval.doodle_encoder; "none": random weights), and `cloudsketch index build`
+fine-tunes it on every rendered view of every model, labelled with the model's category and with the model itself (two cosine-softmax heads on
 one embedding), under sketch-like augmentation applied on the fly: a share of the drawings redrawn
 as doodles (services.retrieval.doodle_abstraction: the outline, thin parts as single strokes),
 affine jitter, a smooth random warp (the wobble of a hand), broken strokes, thicker and fainter
@@ -63,6 +65,7 @@ class SketchCnn(LocalFeatureDescriptor):
         instance_weight: float = 0.5,
         logit_scale: float = 16.0,
         doodle_share: float = 0.5,
+        pretrained: str = "doodles",
         seed: int = 0,
     ):
         self.input_size, self.norm_size, self.margin = int(input_size), int(norm_size), float(margin)
@@ -71,6 +74,9 @@ class SketchCnn(LocalFeatureDescriptor):
         self.epochs, self.batch_size, self.lr = int(epochs), int(batch_size), float(lr)
         self.instance_weight, self.logit_scale, self.seed = float(instance_weight), float(logit_scale), int(seed)
         self.doodle_share = float(doodle_share)  # of the training drawings, redrawn as doodles
+        # Where training starts: "doodles" the encoder pre-trained on people's doodles that ships
+        # with the project (services.retrieval.doodle_encoder), "none" random weights, or a path.
+        self.pretrained = str(pretrained)
         self.validate()
         self._net = None
 
@@ -86,6 +92,7 @@ class SketchCnn(LocalFeatureDescriptor):
             (self.lr > 0 and self.logit_scale > 0, "lr and logit_scale must be > 0"),
             (0 <= self.instance_weight, f"instance_weight must be >= 0, got {self.instance_weight}"),
             (0 <= self.doodle_share <= 1, f"doodle_share must be in [0, 1], got {self.doodle_share}"),
+            (self.pretrained != "", "pretrained must be 'doodles', 'none' or an encoder file's path"),
         ]
         for ok, message in checks:
             if not ok:
@@ -98,6 +105,13 @@ class SketchCnn(LocalFeatureDescriptor):
     @property
     def fitted(self) -> bool:
         return self._net is not None
+
+    @property
+    def network(self):
+        """The trained torch network (what services.retrieval.doodle_encoder saves)."""
+        if not self.fitted:
+            raise RuntimeError("sketch-cnn is not fitted: no network yet")
+        return self._net
 
     def params(self) -> dict:
         return {
@@ -117,6 +131,7 @@ class SketchCnn(LocalFeatureDescriptor):
             "instance_weight": self.instance_weight,
             "logit_scale": self.logit_scale,
             "doodle_share": self.doodle_share,
+            "pretrained": self.pretrained,
             "seed": self.seed,
         }
 
@@ -152,7 +167,7 @@ class SketchCnn(LocalFeatureDescriptor):
         categories: Sequence[str] | None = None,
         model_ids: Sequence[str] | None = None,
     ) -> None:
-        torch = _torch()
+        _torch()  # the missing dependency named before any work
         n = len(feature_arrays)
         if categories is None or model_ids is None or len(categories) != n or len(model_ids) != n:
             raise ValueError(f"sketch-cnn: training needs a category and a model id per drawing ({n} drawings)")
@@ -160,19 +175,45 @@ class SketchCnn(LocalFeatureDescriptor):
         _, inst = np.unique(np.asarray(model_ids), return_inverse=True)
         if len(cat_names) < 2:
             raise ValueError("sketch-cnn: training needs drawings of at least 2 categories")
+        start = None if self.pretrained == "none" else self.pretrained_net()
+        doodles = self._tensor(feature_arrays, row=1) if self.doodle_share > 0 else None
+        self._fit_tensors(self._tensor(feature_arrays), doodles, cat, inst, start)
+
+    def pretrained_net(self):
+        """A network of this architecture holding the pre-trained encoder `pretrained` names."""
+        from .doodle_encoder import encoder_path, load_encoder
+
+        _torch().manual_seed(self.seed)
+        return load_encoder(_embedding_net(self), self.params(), encoder_path(self.pretrained))
+
+    def pretrain(self, doodles: Sequence[np.ndarray], variants: Sequence[np.ndarray], words: Sequence[str]) -> None:
+        """Train from scratch on people's doodles (bench.pretrain_sketch makes the shipped encoder
+        this way): the category head tells the words apart, the instance head each doodle from the
+        others; variants (the same doodles with strokes dropped) replace a doodle_share of them."""
+        if not len(doodles) == len(variants) == len(words):
+            raise ValueError("sketch-cnn: pretrain needs as many variants and words as doodles")
+        _, word = np.unique(np.asarray(words), return_inverse=True)
+        if word.max(initial=0) < 1:
+            raise ValueError("sketch-cnn: pretrain needs doodles of at least 2 words")
+        x = self._tensor([self._input(d) for d in doodles])
+        v = self._tensor([self._input(d) for d in variants])
+        self._fit_tensors(x, v, word, np.arange(len(doodles)), None)
+
+    def _fit_tensors(self, x, doodles, cat: np.ndarray, inst: np.ndarray, start) -> None:
+        torch = _torch()
         torch.manual_seed(self.seed)
         threads = torch.get_num_threads()
         torch.set_num_threads(max(1, os.cpu_count() or 1))
         try:
-            doodles = self._tensor(feature_arrays, row=1) if self.doodle_share > 0 else None
             net = _train(
                 self,
-                self._tensor(feature_arrays),
+                x,
                 doodles,
                 torch.from_numpy(cat),
                 torch.from_numpy(inst),
-                len(cat_names),
+                int(cat.max()) + 1,
                 int(inst.max()) + 1,
+                start,
             )
         finally:
             torch.set_num_threads(threads)
@@ -232,11 +273,12 @@ def _embedding_net(d: SketchCnn):
     return nn.Sequential(*layers, nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Linear(8 * w, d.embedding))
 
 
-def _train(d: SketchCnn, x, doodles, cat, inst, n_cat: int, n_inst: int):
-    """x: the drawings (N, 1, S, S); doodles: the same as doodles, or None (doodle_share 0)."""
+def _train(d: SketchCnn, x, doodles, cat, inst, n_cat: int, n_inst: int, net=None):
+    """x: the drawings (N, 1, S, S); doodles: the same as doodles, or None (doodle_share 0);
+    net: where training starts (None: random weights)."""
     torch = _torch()
     f = torch.nn.functional
-    net = _embedding_net(d)
+    net = _embedding_net(d) if net is None else net
     heads = torch.nn.ParameterList(
         [
             torch.nn.Parameter(torch.randn(n_cat, d.embedding) * 0.01),

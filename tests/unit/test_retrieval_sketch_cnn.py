@@ -18,7 +18,8 @@ from .test_retrieval_shapes import SHAPES, directions, draw, views_of
 
 torch = pytest.importorskip("torch")  # make setup installs it; the check names the dependency if not
 
-SMALL = {"width": 8, "embedding": 16, "epochs": 15, "batch_size": 16}
+# Small and from random weights: the shipped doodle encoder is of the default architecture.
+SMALL = {"width": 8, "embedding": 16, "epochs": 15, "batch_size": 16, "pretrained": "none"}
 
 
 def _models() -> list[ModelDrawings]:
