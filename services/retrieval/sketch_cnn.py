@@ -3,13 +3,13 @@
 No downloaded weights: training starts from the project's own doodle encoder (pretrained="doodles":
 the network pre-trained on Quick, Draw! doodles of other words by bench.pretrain_sketch,
 services.retrieval.doodle_encoder; "none": random weights), and `cloudsketch index build`
-fine-tunes it on every rendered view of every model, labelled with the model's category and with the model itself (two cosine-softmax heads on
-one embedding), under sketch-like augmentation applied on the fly: a share of the drawings redrawn
-as doodles (services.retrieval.doodle_abstraction: the outline, thin parts as single strokes),
-affine jitter, a smooth random warp (the wobble of a hand), broken strokes, thicker and fainter
-pens. The embedding (L2-normalised) is the index vector, so search is a cosine similarity as for
-every descriptor. The category head makes views of one class close whatever the view, the instance
-head keeps models of a class apart.
+fine-tunes it on every rendered view of every model, labelled with the model's category and with
+the model itself (two cosine-softmax heads on one embedding), under sketch-like augmentation
+applied on the fly: a share of the drawings redrawn as doodles (services.retrieval.doodle_abstraction:
+the outline, thin parts as single strokes), affine jitter, a smooth random warp (the wobble of a
+hand), broken strokes, thicker and fainter pens. The embedding (L2-normalised) is the index
+vector, so search is a cosine similarity as for every descriptor. The category head makes views of
+one class close whatever the view, the instance head keeps models of a class apart.
 Measured: strong on class-level ranking, weak on the exact model; the doodles in training took it
 from NN 0.37 to 0.41 on Quick, Draw! doodles; galif-cnn pairs it with galif-bof (BENCHMARKS.md).
 
