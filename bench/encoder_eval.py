@@ -1,8 +1,8 @@
 """sketch-cnn training settings compared on drawings cached once (bench.drawing_cache), on doodles.
 
-    python -m bench.encoder_eval --cache CACHE [--galif-from INDEX] [--galif-weight 0.5] \\
+    python -m bench.encoder_eval --cache CACHE [--galif-from INDEX] [--galif-weight 0.3,0.5] \\
         --variant index --variant '{"pretrained": "none"}' --variant '{"epochs": 3}' [--train-every 1] \\
-        [--split tune] [--class-pooling 0.8 --class-pooling-top 4] [--save DIR] --out F.json
+        [--split tune[,report]] [--class-pooling 0.8 --class-pooling-top 4] [--save DIR] --out F.json
 
 Each variant (SketchCnn keyword arguments) is trained as the index build trains it
 (SketchCnn.fit_from_features on every cached drawing with its category and model) and indexed:
@@ -11,10 +11,11 @@ the cache's views (an index of the same models whose views include the cache's, 
 build: galif-bof does not depend on the network, so it is computed once); the variant 'index' is
 that index itself at the cache's views, its network as it was built. The doodles of a half of
 quickdraw_dev (settings are chosen on 'tune', bench.doodle_split) then rank the models as
-bench.eval_retrieval does (no query turns, no refinement, the index uncalibrated). --train-every K
-trains on every K-th cached view only (a cheaper look; the index keeps all). --save writes the
-last variant's index, for bench.eval_retrieval. Prints NN, mAP and the lowest classes a variant,
-its training time (wall and CPU seconds), and writes them as JSON.
+bench.eval_retrieval does (no query turns, no refinement, the index uncalibrated; each galif weight
+and half listed). --train-every K trains on every K-th cached view only (a cheaper look; the
+index keeps all). --save writes the last variant's index, for bench.eval_retrieval. Prints NN,
+mAP and the lowest classes a variant, its training time (wall and CPU seconds), and writes them
+as JSON.
 """
 
 from __future__ import annotations
@@ -90,11 +91,8 @@ def saved_index(meta: dict, models, saved) -> object:
     return index
 
 
-def run_variant(kwargs: dict, meta: dict, models, feats, every: int, galif, galif_weight: float):
-    from services.retrieval.build import DRAWING_SIZE
-    from services.retrieval.faiss_backend import FaissFlat
-    from services.retrieval.galif_cnn import GalifCnn
-    from services.retrieval.index import SketchIndex
+def train_variant(kwargs: dict, models, feats, every: int):
+    """A SketchCnn(**kwargs) fitted on the cached drawings (every `every`-th view) -> (it, wall s, CPU s)."""
     from services.retrieval.sketch_cnn import SketchCnn
 
     per = len(models[0].drawings)
@@ -104,22 +102,31 @@ def run_variant(kwargs: dict, meta: dict, models, feats, every: int, galif, gali
     cnn.fit_from_features(
         [feats[i] for i in keep], [models[i // per].category for i in keep], [models[i // per].model_id for i in keep]
     )
-    train = (time.perf_counter() - t0, time.process_time() - c0)
+    return cnn, time.perf_counter() - t0, time.process_time() - c0
+
+
+def make_index(meta: dict, models, feats, cnn, galif, galif_weight: float):
+    """The cached views indexed with `cnn` alone, or as galif-cnn with --galif-from's galif-bof half."""
+    from services.retrieval.build import DRAWING_SIZE
+    from services.retrieval.faiss_backend import FaissFlat
+    from services.retrieval.galif_cnn import GalifCnn
+    from services.retrieval.index import SketchIndex
+
     if galif is None:
         desc = cnn
     else:
-        desc = GalifCnn(galif_weight=galif_weight, galif=galif[0].galif.params(), cnn=kwargs)
+        desc = GalifCnn(galif_weight=galif_weight, galif=galif[0].galif.params(), cnn=cnn.params())
         desc.galif, desc.cnn = galif[0].galif, cnn
     index = SketchIndex.create(
         desc, FaissFlat(desc.dim), meta["view_set"], {**DRAWING_SIZE, "line_mode": meta["line_mode"]}
     )
-    w = galif_weight
+    per, w = len(models[0].drawings), galif_weight
     for k, m in enumerate(models):
         c = cnn.encode_many(feats[k * per : (k + 1) * per])
         if galif is not None:
             c = np.hstack([np.sqrt(w) * galif_part(galif[1][m.model_id], galif[0]), np.sqrt(1 - w) * c])
         index.add_encoded(m.model_id, m.category, m.source, c, m.directions)
-    return index, train
+    return index
 
 
 def main(argv=None) -> int:
@@ -131,10 +138,10 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.encoder_eval", description=__doc__.split("\n\n")[0])
     p.add_argument("--cache", type=Path, required=True)
     p.add_argument("--galif-from", type=Path, default=None)
-    p.add_argument("--galif-weight", type=float, default=0.5)
+    p.add_argument("--galif-weight", default="0.5", help="galif-cnn's galif_weight, or several: 0.3,0.5")
     p.add_argument("--variant", action="append", required=True, help="SketchCnn keyword arguments (JSON), or 'index'")
     p.add_argument("--train-every", type=int, default=1)
-    p.add_argument("--split", choices=doodle_split.SPLITS, default="tune")
+    p.add_argument("--split", default="tune", help="tune, report, all, or several: tune,report")
     p.add_argument("--class-pooling", type=float, default=0.8)
     p.add_argument("--class-pooling-top", type=int, default=4)
     p.add_argument("--workers", type=int, default=2)
@@ -145,26 +152,34 @@ def main(argv=None) -> int:
     feats = cnn_features(args.cache, models, args.workers)
     galif = None if args.galif_from is None else index_vectors(args.galif_from, models)
     classes = sorted({m.category for m in models})
-    queries = doodle_split.select(quickdraw_queries(DEFAULT_QUICKDRAW, width=3, classes=classes), args.split)
+    doodles = quickdraw_queries(DEFAULT_QUICKDRAW, width=3, classes=classes)
+    queries = {split: doodle_split.select(doodles, split) for split in args.split.split(",")}
     pooling = ClassPooling(args.class_pooling, args.class_pooling_top)
     results = []
     for text in args.variant:
         if text == "index":  # the --galif-from index as built
-            kwargs, index, (wall, cpu) = "index", saved_index(meta, models, galif), (0.0, 0.0)
+            built = [(None, saved_index(meta, models, galif))]
+            kwargs, wall, cpu = "index", 0.0, 0.0
         else:
             kwargs = json.loads(text)
-            index, (wall, cpu) = run_variant(kwargs, meta, models, feats, args.train_every, galif, args.galif_weight)
-        r = evaluate(index, queries, pooling=pooling)
-        per_class = {c: round(v["nn"], 3) for c, v in r["per_class"].items()}
-        row = {"variant": kwargs, "nn": r["mean"]["nn"], "map": r["mean"]["map"], "per_class_nn": per_class}
-        results.append({**row, "train_s": round(wall, 1), "train_cpu_s": round(cpu, 1)})
-        low = ", ".join(f"{c} {v:.2f}" for c, v in sorted(per_class.items(), key=lambda kv: kv[1])[:3])
-        print(
-            f"{text:<60} NN {row['nn']:.3f} mAP {row['map']:.3f}  lowest {low}  train {wall:.0f} s ({cpu:.0f} CPU s)",
-            flush=True,
-        )
-        if args.save is not None:
-            index.save(args.save)
+            cnn, wall, cpu = train_variant(kwargs, models, feats, args.train_every)
+            weights = [float(w) for w in args.galif_weight.split(",")] if galif is not None else [None]
+            built = [(w, make_index(meta, models, feats, cnn, galif, w)) for w in weights]
+        for w, index in built:
+            for split in args.split.split(","):
+                r = evaluate(index, queries[split], pooling=pooling)
+                per_class = {c: round(v["nn"], 3) for c, v in r["per_class"].items()}
+                row = {"variant": kwargs, "galif_weight": w, "split": split, "nn": r["mean"]["nn"]}
+                row.update(map=r["mean"]["map"], per_class_nn=per_class, train_s=round(wall, 1))
+                results.append({**row, "train_cpu_s": round(cpu, 1)})
+                low = ", ".join(f"{c} {v:.2f}" for c, v in sorted(per_class.items(), key=lambda kv: kv[1])[:3])
+                print(
+                    f"{text:<50} w {w} {split:<6} NN {row['nn']:.3f} mAP {row['map']:.3f}  lowest {low}  "
+                    f"train {wall:.0f} s ({cpu:.0f} CPU s)",
+                    flush=True,
+                )
+            if args.save is not None:
+                index.save(args.save)
     save_results(
         args.out,
         {
@@ -172,9 +187,8 @@ def main(argv=None) -> int:
             "cache": str(args.cache),
             "models": len(models),
             "split": args.split,
-            "queries": len(queries),
+            "queries": {k: len(v) for k, v in queries.items()},
             "galif_from": None if args.galif_from is None else str(args.galif_from),
-            "galif_weight": args.galif_weight,
             "train_every": args.train_every,
             "pooling": [args.class_pooling, args.class_pooling_top],
             "machine": machine(),
