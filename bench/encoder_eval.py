@@ -8,7 +8,8 @@ Each variant (SketchCnn keyword arguments) is trained as the index build trains 
 (SketchCnn.fit_from_features on every cached drawing with its category and model) and indexed:
 alone, or with --galif-from as galif-cnn, its galif-bof half taken from that index's vectors at
 the cache's views (an index of the same models whose views include the cache's, e.g. the default
-build: galif-bof does not depend on the network, so it is computed once); the variant 'index' is
+build, or a galif-bof index of the cache that --build-galif makes: galif-bof does not depend on the
+network, so it is computed once); the variant 'index' is
 that index itself at the cache's views, its network as it was built. The doodles of a half of
 quickdraw_dev (settings are chosen on 'tune', bench.doodle_split) then rank the models as
 bench.eval_retrieval does (no query turns, no refinement, the index uncalibrated; each galif weight
@@ -50,14 +51,26 @@ def cnn_features(cache: Path, models: list, workers: int) -> np.ndarray:
     return feats
 
 
+def build_galif(out: Path, meta: dict, models: list, workers: int) -> None:
+    """A galif-bof index of the cached drawings (the index build's settings) into `out`."""
+    from services.retrieval.build import DRAWING_SIZE, index_from_drawings
+    from services.retrieval.descriptor import make_descriptor
+    from services.retrieval.faiss_backend import FaissFlat
+
+    desc = make_descriptor("galif-bof")
+    camera = {**DRAWING_SIZE, "line_mode": meta["line_mode"]}
+    index_from_drawings(desc, FaissFlat(desc.dim), models, meta["view_set"], camera, workers).save(out)
+
+
 def index_vectors(index_dir: Path, models: list):
-    """(the saved galif-cnn index's descriptor, {model id: (V, dim) its vectors at the cache's views})."""
+    """(the saved galif-cnn or galif-bof index's descriptor, {model id: (V, dim) its vectors at the
+    cache's views})."""
     from services.retrieval.index import SketchIndex
 
     index = SketchIndex.load(index_dir)
     desc = index.descriptor
-    if desc.name != "galif-cnn":
-        raise ValueError(f"--galif-from: {index_dir} is a {desc.name} index, not galif-cnn")
+    if desc.name not in ("galif-cnn", "galif-bof"):
+        raise ValueError(f"--galif-from: {index_dir} is a {desc.name} index, not galif-cnn or galif-bof")
     vectors = index.backend._index.reconstruct_n(0, index.backend.ntotal)
     views = index.views
     position = {m.model_id: i for i, m in enumerate(index.models)}
@@ -72,6 +85,8 @@ def index_vectors(index_dir: Path, models: list):
 
 
 def galif_part(vectors: np.ndarray, desc) -> np.ndarray:
+    if desc.name == "galif-bof":
+        return vectors
     g = vectors[:, : desc.galif.dim]
     return g / np.linalg.norm(g, axis=1, keepdims=True).clip(1e-12)
 
@@ -115,8 +130,9 @@ def make_index(meta: dict, models, feats, cnn, galif, galif_weight: float):
     if galif is None:
         desc = cnn
     else:
-        desc = GalifCnn(galif_weight=galif_weight, galif=galif[0].galif.params(), cnn=cnn.params())
-        desc.galif, desc.cnn = galif[0].galif, cnn
+        bof = galif[0] if galif[0].name == "galif-bof" else galif[0].galif
+        desc = GalifCnn(galif_weight=galif_weight, galif=bof.params(), cnn=cnn.params())
+        desc.galif, desc.cnn = bof, cnn
     index = SketchIndex.create(
         desc, FaissFlat(desc.dim), meta["view_set"], {**DRAWING_SIZE, "line_mode": meta["line_mode"]}
     )
@@ -138,6 +154,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.encoder_eval", description=__doc__.split("\n\n")[0])
     p.add_argument("--cache", type=Path, required=True)
     p.add_argument("--galif-from", type=Path, default=None)
+    p.add_argument("--build-galif", action="store_true", help="first build --galif-from (galif-bof, the cache)")
     p.add_argument("--galif-weight", default="0.5", help="galif-cnn's galif_weight, or several: 0.3,0.5")
     p.add_argument("--variant", action="append", required=True, help="SketchCnn keyword arguments (JSON), or 'index'")
     p.add_argument("--train-every", type=int, default=1)
@@ -150,6 +167,10 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     meta, models = load_cache(args.cache)
     feats = cnn_features(args.cache, models, args.workers)
+    if args.build_galif and not (args.galif_from / "manifest.json").is_file():
+        t0, c0 = time.perf_counter(), time.process_time()
+        build_galif(args.galif_from, meta, models, args.workers)
+        print(f"galif-bof index: {time.perf_counter() - t0:.0f} s ({time.process_time() - c0:.0f} CPU s)", flush=True)
     galif = None if args.galif_from is None else index_vectors(args.galif_from, models)
     classes = sorted({m.category for m in models})
     doodles = quickdraw_queries(DEFAULT_QUICKDRAW, width=3, classes=classes)
