@@ -14,7 +14,7 @@ that index itself at the cache's views, its network as it was built. The doodles
 quickdraw_dev (settings are chosen on 'tune', bench.doodle_split) then rank the models as
 bench.eval_retrieval does (no query turns, no refinement, the index uncalibrated; each galif weight
 and half listed). --train-every K trains on every K-th cached view only (a cheaper look; the
-index keeps all). --save writes the last variant's index, for bench.eval_retrieval. Prints NN,
+index keeps all). --save DIR writes each index (DIR/<variant>-w<weight>), for bench.eval_retrieval. Prints NN,
 mAP and the lowest classes a variant, its training time (wall and CPU seconds), and writes them
 as JSON.
 """
@@ -177,7 +177,7 @@ def main(argv=None) -> int:
     queries = {split: doodle_split.select(doodles, split) for split in args.split.split(",")}
     pooling = ClassPooling(args.class_pooling, args.class_pooling_top)
     results = []
-    for text in args.variant:
+    for number, text in enumerate(args.variant):
         if text == "index":  # the --galif-from index as built
             built = [(None, saved_index(meta, models, galif))]
             kwargs, wall, cpu = "index", 0.0, 0.0
@@ -200,7 +200,7 @@ def main(argv=None) -> int:
                     flush=True,
                 )
             if args.save is not None:
-                index.save(args.save)
+                index.save(args.save / f"{number}-w{w}")
     save_results(
         args.out,
         {
