@@ -176,7 +176,19 @@ def main(argv=None) -> int:
     doodles = quickdraw_queries(DEFAULT_QUICKDRAW, width=3, classes=classes)
     queries = {split: doodle_split.select(doodles, split) for split in args.split.split(",")}
     pooling = ClassPooling(args.class_pooling, args.class_pooling_top)
-    results = []
+    results: list = []
+    summary = {
+        "command": "python -m bench.encoder_eval " + " ".join(sys.argv[1:] if argv is None else argv),
+        "cache": str(args.cache),
+        "models": len(models),
+        "split": args.split,
+        "queries": {k: len(v) for k, v in queries.items()},
+        "galif_from": None if args.galif_from is None else str(args.galif_from),
+        "train_every": args.train_every,
+        "pooling": [args.class_pooling, args.class_pooling_top],
+        "machine": machine(),
+        "variants": results,
+    }
     for number, text in enumerate(args.variant):
         if text == "index":  # the --galif-from index as built
             built = [(None, saved_index(meta, models, galif))]
@@ -201,21 +213,7 @@ def main(argv=None) -> int:
                 )
             if args.save is not None:
                 index.save(args.save / f"{number}-w{w}")
-    save_results(
-        args.out,
-        {
-            "command": "python -m bench.encoder_eval " + " ".join(sys.argv[1:] if argv is None else argv),
-            "cache": str(args.cache),
-            "models": len(models),
-            "split": args.split,
-            "queries": {k: len(v) for k, v in queries.items()},
-            "galif_from": None if args.galif_from is None else str(args.galif_from),
-            "train_every": args.train_every,
-            "pooling": [args.class_pooling, args.class_pooling_top],
-            "machine": machine(),
-            "variants": results,
-        },
-    )
+        save_results(args.out, summary)  # after every variant: a long run stopped keeps what it measured
     return 0
 
 
