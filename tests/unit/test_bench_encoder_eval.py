@@ -11,6 +11,8 @@ import pytest
 
 from bench import drawing_cache, encoder_eval
 
+from ..conftest import psb_mesh_path
+
 pytest.importorskip("torch")
 
 
@@ -18,10 +20,9 @@ pytest.importorskip("torch")
 @pytest.mark.timeout(900)
 def test_a_cache_of_real_drawings_feeds_a_variant_measured_on_doodles(psb_dir, tmp_path):
     models = tmp_path / "models"
-    for cls in ("Chair", "Cup"):
-        (models / cls).mkdir(parents=True)
-        for path in sorted((psb_dir / cls).glob("*.off"), key=lambda p: int(p.stem))[:2]:
-            shutil.copy(path, models / cls / path.name)
+    for cls, i in [(c, i) for c in ("Chair", "Cup") for i in range(2)]:
+        (models / cls).mkdir(parents=True, exist_ok=True)
+        shutil.copy(psb_mesh_path(cls, i), models / cls)
     cache = tmp_path / "cache"
     assert drawing_cache.cache_drawings(models, cache, "polar-142", "contours+creases", 2, views_every=36) == 4
     assert drawing_cache.cache_drawings(models, cache, "polar-142", "contours+creases", 2, views_every=36) == 0
