@@ -59,7 +59,7 @@ class SketchCnn(LocalFeatureDescriptor):
         stroke_width: int = 3,
         width: int = 32,
         embedding: int = 128,
-        epochs: int = 6,
+        epochs: int = 3,  # from the doodle encoder; 6 from random weights matched it (BENCHMARKS.md)
         batch_size: int = 128,
         lr: float = 3e-3,
         instance_weight: float = 0.5,
