@@ -24,16 +24,24 @@ def fit_error(
     cloud: np.ndarray,
     coverage: float = DEFAULT_COVERAGE,
     checkpoint: Callable[[], None] | None = None,
+    model_tree: cKDTree | None = None,
 ) -> float:
     """Mean of the cloud->model mean distance and the trimmed model->cloud mean distance.
 
-    checkpoint, when given, is called between chunks of the cloud; it raises to stop the work."""
+    checkpoint, when given, is called between chunks of the cloud; it raises to stop the work.
+    model_tree: a KD-tree of model_points as given (unposed), kept by a caller that fits the same
+    model again; the cloud is then searched in the model's frame (pose is a similarity: distances
+    there are the cloud's divided by its scale), which spares building a tree of the posed model."""
     if not 0 < coverage <= 1:
         raise ValueError(f"coverage must be in (0, 1], got {coverage}")
     checkpoint = checkpoint or (lambda: None)
-    model = np.asarray(model_points, dtype=np.float64)[:, :3] @ pose[:3, :3].T + pose[:3, 3]
+    points = np.asarray(model_points, dtype=np.float64)[:, :3]
+    model = points @ pose[:3, :3].T + pose[:3, 3]
     cloud = np.asarray(cloud, dtype=np.float64)
-    model_tree = cKDTree(model)
+    if model_tree is None:
+        model_tree, to_model, scale = cKDTree(model), np.eye(4), 1.0
+    else:
+        to_model, scale = np.linalg.inv(pose), float(np.cbrt(np.linalg.det(pose[:3, :3])))
     cloud_to_model = np.empty(len(cloud))
     model_to_cloud = np.full(len(model), np.inf)
     # Chunk by chunk of the cloud; a model point's nearest cloud point is the nearest of the chunks'
@@ -41,7 +49,8 @@ def fit_error(
     for start in range(0, len(cloud), _CHUNK):
         checkpoint()
         chunk = cloud[start : start + _CHUNK]
-        cloud_to_model[start : start + len(chunk)] = model_tree.query(chunk, workers=1)[0]
+        moved = chunk @ to_model[:3, :3].T + to_model[:3, 3]
+        cloud_to_model[start : start + len(chunk)] = model_tree.query(moved, workers=1)[0] * scale
         np.minimum(model_to_cloud, cKDTree(chunk).query(model, workers=1)[0], out=model_to_cloud)
     model_to_cloud = np.sort(model_to_cloud)
     kept = model_to_cloud[: max(1, int(round(coverage * len(model_to_cloud))))]

@@ -6,6 +6,7 @@ import dataclasses
 import time
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from cloudsketch.v1 import align_pb2, align_pb2_grpc
 from services.core import convert, plugins
@@ -56,13 +57,18 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
     ):
         self.config, self.aligner, self.store = config, aligner, store
         metrics = metrics or ServiceMetrics()
-        self._sampled: Lru[tuple[np.ndarray, np.ndarray]] = Lru(SAMPLED_KEPT)
+        self._sampled: Lru[tuple[np.ndarray, np.ndarray, cKDTree]] = Lru(SAMPLED_KEPT)
         self.icp_seconds = metrics.histogram("cloudsketch_icp_seconds", "Time of ICP in an Align call (every start)")
 
-    def _samples(self, mesh, seed: int) -> tuple[np.ndarray, np.ndarray]:
-        """The model's ICP samples and normals, drawn once per mesh and seed (the same ones each time)."""
-        key = (digest(mesh.vertices, mesh.faces), self.config.model_samples, seed)
-        return self._sampled.get(key, lambda: sample_surface(mesh, self.config.model_samples, seed=seed))
+    def _samples(self, mesh, seed: int) -> tuple[np.ndarray, np.ndarray, cKDTree]:
+        """The model's ICP samples, their normals and a KD-tree of them (for the fit error), made once
+        per mesh and seed (the same ones each time)."""
+
+        def make():
+            points, normals = sample_surface(mesh, self.config.model_samples, seed=seed)
+            return points, normals, cKDTree(points)
+
+        return self._sampled.get((digest(mesh.vertices, mesh.faces), self.config.model_samples, seed), make)
 
     def _initial_poses(self, request) -> list[np.ndarray]:
         """ICP's starts: the pose given, or the candidates a retrieval hit's view implies."""
@@ -94,7 +100,7 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
         mesh, _, _ = resolve_model(request.model, self.store, self.config.limits)
         starts = self._initial_poses(request)
         params.checkpoint()
-        points, normals = self._samples(mesh, params.seed)
+        points, normals, tree = self._samples(mesh, params.seed)
         # Normals ride along so an estimation that needs them need not estimate them.
         with self.icp_seconds.time():
             result, best = align_best_of(self.aligner, np.hstack([points, normals]), cloud, starts, params)
@@ -107,7 +113,7 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
             iterations=result.iterations,
             seconds=time.perf_counter() - start,
             initial_pose=convert.matrix_to_proto(init),
-            fit_error=fit_error(points, result.pose, cloud, checkpoint=params.checkpoint),
+            fit_error=fit_error(points, result.pose, cloud, checkpoint=params.checkpoint, model_tree=tree),
         )
 
 

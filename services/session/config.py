@@ -32,9 +32,19 @@ class SessionConfig(ServiceConfig):
     # 0 turns it off (hits in sketch order, ICP at ChooseModel).
     rerank_top: int = 5
     rerank_weight: float = 0.5
+    # Re-ranking's fits are quick: ICP on rerank_control_points of the cloud's points for at most
+    # rerank_iterations (the full fit: 2,000 points, 100 iterations), enough to order the hits and
+    # about a sixth of the cost; ChooseModel then fits the chosen hit fully, as it does without
+    # re-ranking. rerank_control_points = 0: full fits, kept for ChooseModel.
+    rerank_control_points: int = 500
+    rerank_iterations: int = 30
 
     def __post_init__(self):
         super().__post_init__()
         check_weight(self.rerank_weight)
         if self.rerank_top < 0:
             raise ValueError(f"session.rerank_top must be >= 0, got {self.rerank_top}")
+        if not 0 <= self.rerank_control_points <= 1_000_000 or self.rerank_control_points in (1, 2):
+            raise ValueError(f"session.rerank_control_points must be 0 or 3-1000000, got {self.rerank_control_points}")
+        if not 1 <= self.rerank_iterations <= 10000:
+            raise ValueError(f"session.rerank_iterations must be in 1-10000, got {self.rerank_iterations}")

@@ -215,8 +215,13 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
             ],
         )
 
-    def _align_request(self, cloud: bytes, camera: Camera, hit: dict) -> align_pb2.AlignRequest:
-        """ICP of a hit's model onto the cloud, starting from the hit's matched view."""
+    def _align_request(self, cloud: bytes, camera: Camera, hit: dict, quick: bool = False) -> align_pb2.AlignRequest:
+        """ICP of a hit's model onto the cloud, starting from the hit's matched view; quick: the
+        re-ranking's fit (SessionConfig.rerank_control_points)."""
+        params = align_pb2.AlignParameters(estimate_scale=self.config.estimate_scale)
+        if quick:
+            params.control_points = self.config.rerank_control_points
+            params.max_iterations = self.config.rerank_iterations
         return align_pb2.AlignRequest(
             cloud=common_pb2.PointCloud(data=cloud, format="f32"),
             model=common_pb2.ModelRef(model_id=hit["model_id"]),
@@ -225,18 +230,20 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
                 sketch_camera=convert.camera_to_proto(camera),
                 matched_view_up=convert.vec3_to_proto(hit["view_camera"]["up"]),
             ),
-            params=align_pb2.AlignParameters(estimate_scale=self.config.estimate_scale),
+            params=params,
         )
 
     def _rerank(self, cloud: bytes, camera: Camera, hits: list[dict], context) -> list[dict]:
         """Align the top hits to the cloud (concurrently) and reorder them by the fused score.
 
-        Each aligned hit keeps its alignment, so ChooseModel on it needs no second ICP."""
+        Each aligned hit keeps its alignment; a full one (rerank_control_points = 0) spares
+        ChooseModel on it a second ICP, a quick one is marked so and ChooseModel fits again."""
         top = hits[: self.config.rerank_top]
+        quick = self.config.rerank_control_points > 0
         checkpoint(context, "re-ranking")
-        futures = [self._start(self.align.Align, self._align_request(cloud, camera, h), context) for h in top]
+        futures = [self._start(self.align.Align, self._align_request(cloud, camera, h, quick), context) for h in top]
         for h, f in zip(top, futures, strict=True):
-            h["fit"] = records.alignment_to_dict(self._result(f, "re-ranking"))
+            h["fit"] = {**records.alignment_to_dict(self._result(f, "re-ranking")), "quick": quick}
         fused = rerank.fused_scores(
             [h["score"] for h in top], [h["fit"]["fit_error"] for h in top], self.config.rerank_weight
         )
@@ -269,8 +276,8 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
         if cloud is None:  # retrieval-only session: the model stays in model space
             pose, fitness, rmse, iters, fit = np.eye(4), 0.0, 0.0, 0, {}
         else:
-            fit = hit.get("fit")  # aligned already by the re-ranking
-            if fit is None:
+            fit = hit.get("fit")  # aligned already by the re-ranking (fully, unless quick)
+            if fit is None or fit.get("quick"):
                 fit = records.alignment_to_dict(
                     self._call(self.align.Align, self._align_request(cloud, camera, hit), context, "ChooseModel")
                 )

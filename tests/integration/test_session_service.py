@@ -325,9 +325,7 @@ def test_reranking_aligns_the_top_hits_and_orders_them_by_fused_score(alice, sce
     fits = {h.hit.model_id: h.fit_error for h in top}
     assert fits[TARGET] == min(fits.values()) and fits[TARGET] < 0.02
 
-    chosen = alice.choose(info.session_id, 0)  # reuses the re-ranking's alignment: no second ICP
-    it0 = alice.iterations(info.session_id).iterations[0]
-    assert it0.timings["align_s"] < 0.05 and it0.timings["rerank_s"] > it0.timings["align_s"]
+    chosen = alice.choose(info.session_id, 0)  # the re-ranking's fits were quick: the full fit now
     # Scaled ICP recovers the scale between the model's and the partial cloud's normalisations.
     _, true_pose = user_camera(
         scan,
@@ -335,6 +333,31 @@ def test_reranking_aligns_the_top_hits_and_orders_them_by_fused_score(alice, sce
     )
     scale = np.cbrt(np.linalg.det(convert.matrix_from_proto(chosen.pose)[:3, :3]))
     assert scale == pytest.approx(np.cbrt(np.linalg.det(true_pose[:3, :3])), rel=0.02)
+
+
+def test_quick_reranking_picks_what_full_fits_pick_and_choose_model_fits_fully(alice, models_dir, index_dir, scene):
+    """Re-ranking by quick fits (the default) orders the hits as full fits do for the scene, and
+    ChooseModel then places the model exactly where the full fit does (the same ICP from the same
+    start); with full fits (rerank_control_points = 0) ChooseModel reuses the re-ranking's fit."""
+    info, quick = _new_session(alice, scene)
+    chosen_quick = alice.choose(info.session_id, 0)
+    ns = f"test-fullrerank-{time.time_ns()}"
+    with (
+        _stack(models_dir, index_dir, SHARED_REDIS, namespace=ns, rerank_control_points=0) as s,
+        SessionClient(s.addresses["session"], ALICE) as client,
+    ):
+        full_info, full = _new_session(client, scene)
+        chosen_full = client.choose(full_info.session_id, 0)
+        it0 = client.iterations(full_info.session_id).iterations[0]
+    assert it0.timings["align_s"] < 0.05  # no second ICP
+    assert quick.hits[0].hit.model_id == full.hits[0].hit.model_id == chosen_quick.model_id == TARGET
+    for hits in (quick.hits[:5], full.hits[:5]):  # the target fits best either way
+        assert min(hits, key=lambda h: h.fit_error).hit.model_id == TARGET
+    assert quick.hits[0].fit_error != full.hits[0].fit_error  # a different (quick) fit ranked them
+    pose_quick, pose_full = (convert.matrix_from_proto(c.pose) for c in (chosen_quick, chosen_full))
+    assert np.allclose(pose_quick, pose_full, atol=1e-9)
+    quality = [(c.fitness, c.inlier_rmse) for c in (chosen_quick, chosen_full)]
+    assert quality[0] == pytest.approx(quality[1])
 
 
 def test_reranking_off_keeps_the_sketch_order_and_rigid_icp(models_dir, index_dir, scene):
@@ -350,7 +373,17 @@ def test_reranking_off_keeps_the_sketch_order_and_rigid_icp(models_dir, index_di
         assert np.linalg.det(convert.matrix_from_proto(chosen.pose)[:3, :3]) == pytest.approx(1.0, abs=1e-6)
 
 
-@pytest.mark.parametrize("field,value", [("rerank_weight", 1.5), ("rerank_weight", -0.1), ("rerank_top", -1)])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("rerank_weight", 1.5),
+        ("rerank_weight", -0.1),
+        ("rerank_top", -1),
+        ("rerank_control_points", 2),
+        ("rerank_control_points", -5),
+        ("rerank_iterations", 0),
+    ],
+)
 def test_bad_rerank_settings_fail_at_start(field, value):
     from services.session.config import SessionConfig
     from services.session.server import SessionService

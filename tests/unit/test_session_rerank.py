@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from services.align.fit import fit_error
 from services.session.rerank import fused_scores, rerank_order
@@ -69,6 +71,21 @@ def test_fit_error_tolerates_a_missing_cap_but_not_extra_parts_or_an_offset():
     # trimmed model->cloud term sees them though cloud->model does not.
     extra = np.vstack([model, model + [1.2, 0, 0]])
     assert fit_error(extra, eye, partial) > 5 * fit_error(model, eye, partial)
+
+
+def test_fit_error_with_a_kept_model_tree_is_the_same_in_the_cloud_frame():
+    """A kept KD-tree of the unposed samples searches the cloud moved into the model's frame: the
+    same distances, for a pose with rotation, scale and translation."""
+    model = _sphere_samples(seed=1)
+    pose = np.eye(4)
+    pose[:3, :3] = 1.3 * Rotation.from_rotvec([0.3, -1.1, 0.4]).as_matrix()
+    pose[:3, 3] = [0.2, -0.1, 0.3]
+    cloud = _sphere_samples(3000, seed=2) @ pose[:3, :3].T + pose[:3, 3] + 0.01
+    tree = cKDTree(model)
+    assert fit_error(model, pose, cloud, model_tree=tree) == pytest.approx(fit_error(model, pose, cloud), rel=1e-12)
+    off = pose.copy()
+    off[0, 3] += 0.2  # a worse pose: the same (larger) value either way
+    assert fit_error(model, off, cloud, model_tree=tree) == pytest.approx(fit_error(model, off, cloud), rel=1e-12)
 
 
 def test_fit_error_coverage_is_checked():
