@@ -121,10 +121,10 @@ Command: `python -m bench.loop_bench --sessions {args.sessions}` ({time.strftime
 Data: the demo's parametric database (30 models, 5 classes, the index build's defaults: 142 views,
 galif-cnn); each session a fresh 2,000-point scan (1% noise, 20% cap cut, random pose and scale) of a
 random model; the session store is a private redis-server; times at the client over loopback gRPC.
-SubmitSketch includes the geometric re-ranking (scaled ICP of the top 5 hits, concurrently on the
-align service), so ChooseModel only renders the two overlays; with `rerank_top = 0` (the paper's
-loop) SubmitSketch took about 210 ms and ChooseModel about 250 ms on a quiet machine (galif-bof on 102 views,
-2026-12-14).
+SubmitSketch includes the geometric re-ranking (quick scaled ICP of the top 5 hits, concurrently on
+the align service), and ChooseModel fits the chosen hit fully and renders the two overlays; with
+`rerank_top = 0` (the paper's loop) SubmitSketch took about 210 ms and ChooseModel about 250 ms on a
+quiet machine (galif-bof on 102 views, 2026-12-14).
 
 | step | p50 ms | p95 ms |
 |---|---|---|

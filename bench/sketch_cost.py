@@ -7,7 +7,8 @@ around a call is what the call cost all of them (core-seconds; the client's shar
 Each sketch is the simulated user's drawing of a fresh 2,000-point scan of one of the models
 (1% noise, 20% cap cut, random pose), cycling through the store; the first two are warm-up.
 Prints one JSON object: per-stage medians, CPU per sketch, and each sketch's hits and fit
-errors, so two trees can be compared on the same sketches. --passes 2 submits the same sketches
+errors, so two trees can be compared on the same sketches; then ChooseModel of the top hit (its ICP,
+unless the re-ranking's fit is reused, and two overlays) is timed too. --passes 2 submits the same sketches
 again after the first pass: the second pass shows what the services' caches (rendered views,
 described refinement rings, ICP targets) save when a view comes back, the first what a sketch costs
 when nothing of it was drawn before.
@@ -82,6 +83,8 @@ def measure(models: Path, index: Path, n: int, seed: int, passes: int = 1) -> di
                 c2, t2 = cpu_seconds(), time.perf_counter()
                 retrieval.Search(retrieval_pb2.SearchRequest(sketch=common_pb2.Image(data=case["png"])), timeout=60)
                 t3, c3 = time.perf_counter(), cpu_seconds()
+                client.choose(sid, 0)
+                t4, c4 = time.perf_counter(), cpu_seconds()
                 client.delete(sid)
                 if i < WARMUP:
                     continue
@@ -93,6 +96,8 @@ def measure(models: Path, index: Path, n: int, seed: int, passes: int = 1) -> di
                         "submit_cpu_s": c1 - c0,
                         "search_direct_s": t3 - t2,
                         "search_direct_cpu_s": c3 - c2,
+                        "choose_s": t4 - t3,
+                        "choose_cpu_s": c4 - c3,
                         **stages,
                         "hits": [h.hit.model_id for h in resp.hits],
                         "fit_errors": [round(h.fit_error, 5) for h in resp.hits if h.fit_error],
@@ -106,6 +111,8 @@ def measure(models: Path, index: Path, n: int, seed: int, passes: int = 1) -> di
         "thumbnails_s",
         "search_direct_s",
         "search_direct_cpu_s",
+        "choose_s",
+        "choose_cpu_s",
     )
     first = [r for r in rows if r["pass"] == 0]
     return {

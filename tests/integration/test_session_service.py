@@ -323,7 +323,7 @@ def test_reranking_aligns_the_top_hits_and_orders_them_by_fused_score(alice, sce
     assert [h.hit.score for h in rest] == sorted((h.hit.score for h in rest), reverse=True)
     assert first.hits[0].hit.model_id == TARGET  # the scan picks its own model
     fits = {h.hit.model_id: h.fit_error for h in top}
-    assert fits[TARGET] == min(fits.values()) and fits[TARGET] < 0.02
+    assert fits[TARGET] == min(fits.values()) and fits[TARGET] < 0.025  # a quick fit: full ones reach < 0.02
 
     chosen = alice.choose(info.session_id, 0)  # the re-ranking's fits were quick: the full fit now
     # Scaled ICP recovers the scale between the model's and the partial cloud's normalisations.
@@ -353,7 +353,8 @@ def test_quick_reranking_picks_what_full_fits_pick_and_choose_model_fits_fully(a
     assert quick.hits[0].hit.model_id == full.hits[0].hit.model_id == chosen_quick.model_id == TARGET
     for hits in (quick.hits[:5], full.hits[:5]):  # the target fits best either way
         assert min(hits, key=lambda h: h.fit_error).hit.model_id == TARGET
-    assert quick.hits[0].fit_error != full.hits[0].fit_error  # a different (quick) fit ranked them
+    # A different, quick fit ranked them (converged less far than the full one).
+    assert full.hits[0].fit_error < 0.02 and quick.hits[0].fit_error not in (0.0, full.hits[0].fit_error)
     pose_quick, pose_full = (convert.matrix_from_proto(c.pose) for c in (chosen_quick, chosen_full))
     assert np.allclose(pose_quick, pose_full, atol=1e-9)
     quality = [(c.fitness, c.inlier_rmse) for c in (chosen_quick, chosen_full)]
