@@ -14,7 +14,10 @@ from .model_store import ModelNotFound, ModelStore
 def resolve_model(
     ref: pb.ModelRef, store: ModelStore | None, limits: Limits, field: str = "model"
 ) -> tuple[object, Normalization, str]:
-    """-> (normalised trimesh, its Normalization, a name for messages)."""
+    """-> (normalised trimesh, its Normalization, a name for messages).
+
+    A database model is the store's shared, cached mesh (ModelStore.load(copy=False)): the services
+    only read it, and a renderer drawing the same object again keeps its GL buffers."""
     which = ref.WhichOneof("source") if ref is not None else None
     if which == "model_id":
         if store is None:
@@ -22,7 +25,7 @@ def resolve_model(
                 f"{field}.model_id given but this service has no model store (set CLOUDSKETCH_<SERVICE>_MODEL_DIR)"
             )
         try:
-            mesh, norm = store.load(ref.model_id)
+            mesh, norm = store.load(ref.model_id, copy=False)
         except ModelNotFound as exc:
             raise NotFound(str(exc.args[0]) if exc.args else f"unknown model {ref.model_id!r}") from None
         return mesh, norm, ref.model_id

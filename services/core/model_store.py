@@ -152,11 +152,12 @@ class ModelStore:
         return list(found.values())
 
     # --- loading -------------------------------------------------------------------------
-    def load(self, model_id: str) -> tuple[trimesh.Trimesh, Normalization]:
+    def load(self, model_id: str, copy: bool = True) -> tuple[trimesh.Trimesh, Normalization]:
         """The model in the unit sphere and the Normalization back to its file's units.
 
         The mesh is a copy the caller may change; the cache entry is refreshed when the file's
-        size or modification time changes.
+        size or modification time changes. copy=False: the cached mesh itself, shared by every
+        caller, to be read only; the same object each time, so a renderer keeps its GL buffers.
         """
         entry = self.get(model_id)
         try:
@@ -167,7 +168,7 @@ class ModelStore:
             hit = self._cache.get(entry.id)
             if hit is not None and hit[0] == stamp:
                 self._cache.move_to_end(entry.id)
-                return hit[1].copy(), hit[2]
+                return (hit[1].copy() if copy else hit[1]), hit[2]
         # Parse outside the lock so one slow file does not block other loads.
         mesh, norm = normalize_mesh(formats.load_mesh(entry.path, entry.format, str(entry.path), self.limits))
         with self._lock:
@@ -175,7 +176,7 @@ class ModelStore:
             self._cache.move_to_end(entry.id)
             while len(self._cache) > self._cache_size:
                 self._cache.popitem(last=False)
-        return mesh.copy(), norm
+        return (mesh.copy() if copy else mesh), norm
 
     def load_raw(self, model_id: str) -> trimesh.Trimesh:
         """The model in its file's own units (uncached)."""

@@ -104,6 +104,19 @@ def test_load_is_cached_and_returns_copies(store):
     assert list(store._cache) == ["Box/b1"]
 
 
+def test_load_without_copy_shares_the_cached_mesh_until_the_file_changes(store):
+    """copy=False (render and align, which only read): the same object each time, whether parsed by
+    this call or cached, and never one a copying caller edits; a changed file gives a new one."""
+    entry = store.add("Box", "s", box_bytes(), "off")
+    shared, _ = store.load("Box/s", copy=False)
+    assert store.load("Box/s", copy=False)[0] is shared
+    edited, _ = store.load("Box/s")
+    edited.vertices += 100
+    assert edited is not shared and np.linalg.norm(shared.vertices, axis=1).max() == pytest.approx(1.0)
+    entry.path.write_bytes(box_bytes(extents=(2, 2, 2)))
+    assert store.load("Box/s", copy=False)[0] is not shared
+
+
 def test_cache_is_bounded_lru(tmp_path):
     store = ModelStore(tmp_path, cache_size=2)
     for name in "abc":
