@@ -434,7 +434,7 @@ def run(
         "descriptor_params": getattr(index.descriptor, "params", dict)(),
     }
     result["class_pooling"] = {"weight": pooling.weight, "top": pooling.top}
-    result["query_turns"] = {"degrees": list(turns.degrees), "penalty": turns.penalty}
+    result["query_turns"] = {"degrees": list(turns.degrees), "penalty": turns.penalty, "fine": list(turns.fine)}
     if category_turns == "cv":
         result["category_turns"] = {"cross_validated": calibration}
     else:
