@@ -39,7 +39,8 @@ class RetrievalConfig(ServiceConfig):
     query_turns: tuple = (0,)
     query_turn_penalty: float = 0.03
     # Coarse-to-fine turns: these offsets (degrees) also searched around the turns the
-    # query_turn_fine_leaders best hits matched at; () off. BENCHMARKS.md measures [-10, -5, 5, 10].
+    # query_turn_fine_leaders best hits matched at; () off. BENCHMARKS.md measures [-10, -5, 5, 10]
+    # (less than turns every 15 degrees gain for as many descriptions).
     query_turn_fine: tuple = ()
     query_turn_fine_leaders: int = 3
     # View refinement (services.retrieval.view_refinement): the refine_top best models re-scored at
