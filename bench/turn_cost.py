@@ -27,6 +27,7 @@ from bench.eval_retrieval import query_turns
 from bench.queries import DEFAULT_QUICKDRAW, quickdraw_queries
 from bench.report import machine, print_result, save_results
 from services.retrieval.config import RetrievalConfig
+from services.retrieval.query_turns import QueryTurns
 from services.retrieval.view_refinement import ViewRefinement
 
 
@@ -42,8 +43,14 @@ def spread_over_classes(queries, n: int) -> list:
     return out[:n]
 
 
+def _turns(spec, penalty: float) -> QueryTurns:
+    """A turn set given as degrees or as an --turns spec (bench.eval_retrieval.query_turns)."""
+    return query_turns(spec, penalty) if isinstance(spec, str) else QueryTurns(tuple(spec), penalty)
+
+
 def measure(index, images, turn_sets, refinement: ViewRefinement) -> dict:
-    """Median ms per search for each turn set (alternated sketch by sketch)."""
+    """Median ms per search for each turn set (degrees, or a spec with fine turns), alternated sketch by
+    sketch."""
     from services.retrieval.index import SearchOptions
     from services.retrieval.view_drawers import LocalDrawer
 
@@ -53,7 +60,7 @@ def measure(index, images, turn_sets, refinement: ViewRefinement) -> dict:
         name: SearchOptions(
             k=10,
             pooling=config.pooling,
-            turns=query_turns(spec, config.query_turn_penalty),
+            turns=_turns(spec, config.query_turn_penalty),
             refinement=refinement,
             drawer=drawer,
         )
