@@ -48,6 +48,7 @@ from .store_factory import make_store
 EXPENSIVE = frozenset({"SubmitSketch", "ChooseModel", "ExtractContours"})
 
 log = logging.getLogger("cloudsketch.session")
+THUMBNAILS_IN_FLIGHT = 2  # render calls one SubmitSketch keeps in flight for its thumbnails
 
 CLOUD_BLOB = "cloud"
 HEALTH_PING_S = 2.0  # how often health checking pings the state store
@@ -243,12 +244,16 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
         return answer
 
     def _answer(self, index: int, hits: list[dict], context) -> session_pb2.SubmitSketchResponse:
-        """The hits with their thumbnails (rendered concurrently; the render service caches views)."""
+        """The hits with their thumbnails, THUMBNAILS_IN_FLIGHT rendered at a time (the render service
+        caches views): one sketch's ten thumbnails must not take every render slot other users need."""
         protos = [records.hit_to_proto(h) for h in hits]
         checkpoint(context, "thumbnails")
-        futures = [self._start(self.render.RenderViews, self._thumbnail_request(p), context) for p in protos]
-        size = self.config.thumbnail_size
-        thumbs = [thumbnails.image(self._result(f, "thumbnail").views[0], size) for f in futures]
+        size, views = self.config.thumbnail_size, []
+        for start in range(0, len(protos), THUMBNAILS_IN_FLIGHT):
+            batch = protos[start : start + THUMBNAILS_IN_FLIGHT]
+            futures = [self._start(self.render.RenderViews, self._thumbnail_request(p), context) for p in batch]
+            views += [self._result(f, "thumbnail").views[0] for f in futures]
+        thumbs = [thumbnails.image(v, size) for v in views]
         return session_pb2.SubmitSketchResponse(
             iteration=index,
             hits=[

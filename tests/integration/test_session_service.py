@@ -483,3 +483,31 @@ def test_a_cancelled_call_ends_without_an_iteration_and_says_so(alice, scene):
     ended = alice.progress(sid, "sketch-2")
     assert ended.state == session_pb2.SubmitProgress.ENDED and ended.detail == "cancelled"
     assert ended.iteration == -1 and len(alice.iterations(sid).iterations) == 0
+
+
+def test_one_sketchs_thumbnails_hold_at_most_two_render_calls_at_once(models_dir, index_dir, scene, monkeypatch):
+    """Ten thumbnails rendered all at once would take every render slot other users' calls need."""
+    from services.render.server import RenderServicer
+    from services.session.server import THUMBNAILS_IN_FLIGHT
+
+    real, lock, now, most = RenderServicer.RenderViews, threading.Lock(), [0], [0]
+
+    def counted(self, request, context):  # the real call, counted while it runs
+        with lock:
+            now[0] += 1
+            most[0] = max(most[0], now[0])
+        try:
+            time.sleep(0.05)  # long enough that calls sent together overlap
+            return real(self, request, context)
+        finally:
+            with lock:
+                now[0] -= 1
+
+    monkeypatch.setattr(RenderServicer, "RenderViews", counted)
+    ns = f"test-{time.time_ns()}"
+    with _stack(models_dir, index_dir, SHARED_REDIS, namespace=ns) as s:
+        with SessionClient(s.addresses["session"], ALICE) as client:
+            info, first = _new_session(client, scene)
+            assert len(first.hits) == 10 and all(h.thumbnail.data for h in first.hits)
+            client.delete(info.session_id)
+    assert most[0] == THUMBNAILS_IN_FLIGHT == 2
