@@ -242,10 +242,11 @@ def _stats(values) -> dict:
 def _pose_error(pose: np.ndarray, true_pose: np.ndarray) -> dict:
     """The fitted pose against the true one (both similarity transforms of the same model):
     the rotation between them in degrees, and the ratio of their scales."""
+    from scipy.spatial.transform import Rotation
+
     a, b = np.asarray(pose)[:3, :3], np.asarray(true_pose)[:3, :3]
     sa, sb = np.cbrt(np.linalg.det(a)), np.cbrt(np.linalg.det(b))
-    turn = (a / sa) @ (b / sb).T
-    angle = np.degrees(np.arccos(np.clip((np.trace(turn) - 1) / 2, -1.0, 1.0)))
+    angle = np.degrees(Rotation.from_matrix((a / sa) @ (b / sb).T).magnitude())
     return {"rotation_deg": round(float(angle), 2), "scale_ratio": round(float(sa / sb), 4)}
 
 
