@@ -6,7 +6,9 @@
 Without --server the bench starts the stack on --models and --index: `cloudsketch up` (the four
 services in one process), or with --separate one `cloudsketch serve` process per service, so that
 each one's memory and CPU are its own. Each simulated user loops: CreateSession with a scan,
-SubmitSketch, ChooseModel, ListIterations, GetSession, DeleteSession, then thinks T seconds.
+SubmitSketch, ChooseModel, ListIterations, GetSession, DeleteSession, then thinks T seconds on
+average (uniformly 0.5-1.5 T, and each user starts at a random moment of the first T, at least 2 s:
+users in step would send their sketches in bursts that no lab sees).
 Scans and sketches are the simulated user's (bench.sketch_cost.make_cases), each sketch shifted a
 few pixels at random per submission so that no two submissions are the same drawing.
 
@@ -14,7 +16,8 @@ Every call has a deadline (expensive calls 30 s, cheap ones 5 s); a call counts 
 time when it succeeds or fails with any status other than DEADLINE_EXCEEDED. Reported: per step
 p50/p95/p99 of the client's latency, success rate, errors by status code, each service process's
 RSS (peak of samples taken every second) and its CPU, and the core-seconds of all the services'
-CPU per successful SubmitSketch.
+CPU per successful SubmitSketch; SubmitSketch's percentiles also without the first minute
+(WARMUP_S), once the services' caches hold the scans' views.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ SERVICES = ("render", "retrieval", "align", "session")
 REPLICATED = ("render", "align")  # --replicas N starts N of each
 CASES = 8
 SHIFT_PX = 3
+WARMUP_S = 60.0  # SubmitSketch is also reported without the calls that ended this early in the run
 
 
 # --- the stack under test ------------------------------------------------------------------
@@ -178,7 +182,9 @@ class ProcessMeter:
 class Recorder:
     def __init__(self):
         self.lock = threading.Lock()
+        self.start = time.perf_counter()
         self.latency = collections.defaultdict(list)  # step -> seconds of the successful calls
+        self.ended = collections.defaultdict(list)  # step -> when each of them ended, seconds into the run
         self.codes = collections.defaultdict(collections.Counter)  # step -> status name -> count
         self.late = collections.Counter()  # step -> DEADLINE_EXCEEDED count
         self.first_error: dict[str, str] = {}  # status name -> the first one's details (printed at the end)
@@ -196,7 +202,9 @@ class Recorder:
                 self.first_error.setdefault(code, f"{step}: {exc.details()}")
             return None
         with self.lock:
-            self.latency[step].append(time.perf_counter() - t)
+            now = time.perf_counter()
+            self.latency[step].append(now - t)
+            self.ended[step].append(now - self.start)
             self.codes[step]["OK"] += 1
         return result
 
@@ -214,7 +222,7 @@ def user(address: str, token: str, cases: list[dict], think_s: float, until: flo
     from services.core import convert
 
     rng = random.Random(seed)
-    time.sleep(rng.uniform(0, min(think_s, 2.0)))  # users do not start in step
+    time.sleep(rng.uniform(0, max(think_s, 2.0)))  # users do not start in step
     with SessionClient(address, token) as client:
         while time.time() < until:
             case = rng.choice(cases)
@@ -241,7 +249,7 @@ def user(address: str, token: str, cases: list[dict], think_s: float, until: flo
                 )
                 rec.call("GetSession", client.stub.GetSession, session_pb2.GetSessionRequest(session_id=sid))
                 rec.call("DeleteSession", client.stub.DeleteSession, session_pb2.DeleteSessionRequest(session_id=sid))
-            time.sleep(think_s)
+            time.sleep(think_s * rng.uniform(0.5, 1.5))  # nor fall into step
 
 
 def prepared_cases(models: Path, seed: int) -> list[dict]:
@@ -298,6 +306,12 @@ def summarize(rec: Recorder, processes: dict, wall: float) -> dict:
             **percentiles,
         }
     sketches = steps["SubmitSketch"]["ok"]
+    warm = np.asarray(rec.latency["SubmitSketch"])[np.asarray(rec.ended["SubmitSketch"]) > WARMUP_S] * 1e3
+    steps["SubmitSketch"]["warm"] = (
+        {"calls": len(warm), **{f"p{q}_ms": round(float(np.percentile(warm, q)), 1) for q in (50, 95, 99)}}
+        if len(warm)
+        else {}
+    )
     cpu = sum(p["cpu_s"] for p in processes.values())
     return {
         "wall_s": round(wall, 1),
@@ -306,6 +320,15 @@ def summarize(rec: Recorder, processes: dict, wall: float) -> dict:
         "processes": processes,
         "core_s_per_sketch": round(cpu / sketches, 2) if sketches and processes else None,
     }
+
+
+def _warm_line(warm: dict | None) -> str:
+    if not warm:
+        return f"No SubmitSketch ended after the first {WARMUP_S:g} s."
+    return (
+        f"SubmitSketch after the first {WARMUP_S:g} s ({warm['calls']} calls): p50 {warm['p50_ms']} ms, "
+        f"p95 {warm['p95_ms']} ms, p99 {warm['p99_ms']} ms."
+    )
 
 
 def report(args, result: dict, host: str) -> str:
@@ -343,6 +366,8 @@ Deadlines: expensive calls {DEADLINE_S["expensive"]:g} s, cheap ones {DEADLINE_S
 | step | calls | success | p50 ms | p95 ms | p99 ms | errors |
 |---|---|---|---|---|---|---|
 {chr(10).join(rows)}
+
+{_warm_line(result["steps"]["SubmitSketch"].get("warm"))}
 
 Processes (peak RSS, CPU over the run): {procs or "not measured (a given server)"}.
 Core-seconds of the services' CPU per successful sketch (every call of the loop included):
