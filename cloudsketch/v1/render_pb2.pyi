@@ -150,16 +150,18 @@ class ViewInput(_message.Message):
     def __init__(self, parts: _Optional[_Iterable[_Union[Array, _Mapping]]] = ..., is_tuple: _Optional[bool] = ...) -> None: ...
 
 class DescribedModel(_message.Message):
-    __slots__ = ("name", "views", "draw_seconds", "describe_seconds")
+    __slots__ = ("name", "views", "draw_seconds", "describe_seconds", "thumbnails")
     NAME_FIELD_NUMBER: _ClassVar[int]
     VIEWS_FIELD_NUMBER: _ClassVar[int]
     DRAW_SECONDS_FIELD_NUMBER: _ClassVar[int]
     DESCRIBE_SECONDS_FIELD_NUMBER: _ClassVar[int]
+    THUMBNAILS_FIELD_NUMBER: _ClassVar[int]
     name: str
     views: _containers.RepeatedCompositeFieldContainer[ViewInput]
     draw_seconds: float
     describe_seconds: float
-    def __init__(self, name: _Optional[str] = ..., views: _Optional[_Iterable[_Union[ViewInput, _Mapping]]] = ..., draw_seconds: _Optional[float] = ..., describe_seconds: _Optional[float] = ...) -> None: ...
+    thumbnails: _containers.RepeatedScalarFieldContainer[bytes]
+    def __init__(self, name: _Optional[str] = ..., views: _Optional[_Iterable[_Union[ViewInput, _Mapping]]] = ..., draw_seconds: _Optional[float] = ..., describe_seconds: _Optional[float] = ..., thumbnails: _Optional[_Iterable[bytes]] = ...) -> None: ...
 
 class DescribeModelsResponse(_message.Message):
     __slots__ = ("models", "directions")

@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from cloudsketch.v1 import common_pb2 as cloudsketch_dot_v1_dot_common__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1e\x63loudsketch/v1/retrieval.proto\x12\x0e\x63loudsketch.v1\x1a\x1b\x63loudsketch/v1/common.proto\"S\n\rSearchRequest\x12%\n\x06sketch\x18\x01 \x01(\x0b\x32\x15.cloudsketch.v1.Image\x12\t\n\x01k\x18\x02 \x01(\r\x12\x10\n\x08\x63\x61tegory\x18\x03 \x01(\t\"\xb9\x01\n\x03Hit\x12\x10\n\x08model_id\x18\x01 \x01(\t\x12\x10\n\x08\x63\x61tegory\x18\x02 \x01(\t\x12\r\n\x05score\x18\x03 \x01(\x02\x12\x12\n\nview_index\x18\x04 \x01(\r\x12,\n\x0eview_direction\x18\x05 \x01(\x0b\x32\x14.cloudsketch.v1.Vec3\x12+\n\x0bview_camera\x18\x06 \x01(\x0b\x32\x16.cloudsketch.v1.Camera\x12\x10\n\x08roll_deg\x18\x07 \x01(\x02\"3\n\x0eSearchResponse\x12!\n\x04hits\x18\x01 \x03(\x0b\x32\x13.cloudsketch.v1.Hit\"N\n\x08NewModel\x12\x10\n\x08\x63\x61tegory\x18\x01 \x01(\t\x12\x0c\n\x04name\x18\x02 \x01(\t\x12\"\n\x04mesh\x18\x03 \x01(\x0b\x32\x14.cloudsketch.v1.Mesh\"<\n\x10\x41\x64\x64ModelsRequest\x12(\n\x06models\x18\x01 \x03(\x0b\x32\x18.cloudsketch.v1.NewModel\"<\n\x11\x41\x64\x64ModelsResponse\x12\x11\n\tmodel_ids\x18\x01 \x03(\t\x12\x14\n\x0ctotal_models\x18\x02 \x01(\r\"\x15\n\x13GetIndexInfoRequest\"\xbf\x02\n\tIndexInfo\x12\x12\n\ndescriptor\x18\x01 \x01(\t\x12\x0f\n\x07\x62\x61\x63kend\x18\x02 \x01(\t\x12\x10\n\x08view_set\x18\x03 \x01(\t\x12\x0e\n\x06models\x18\x04 \x01(\r\x12\r\n\x05views\x18\x05 \x01(\r\x12\x12\n\ncategories\x18\x06 \x03(\t\x12\x0f\n\x07\x63reated\x18\x07 \x01(\t\x12\x35\n\x0e\x63\x61tegory_turns\x18\x08 \x03(\x0b\x32\x1d.cloudsketch.v1.CategoryTurns\x12H\n\x10\x63\x61tegory_offsets\x18\t \x03(\x0b\x32..cloudsketch.v1.IndexInfo.CategoryOffsetsEntry\x1a\x36\n\x14\x43\x61tegoryOffsetsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x02:\x02\x38\x01\"2\n\rCategoryTurns\x12\x10\n\x08\x63\x61tegory\x18\x01 \x01(\t\x12\x0f\n\x07\x64\x65grees\x18\x02 \x03(\r2\xf6\x01\n\tRetrieval\x12G\n\x06Search\x12\x1d.cloudsketch.v1.SearchRequest\x1a\x1e.cloudsketch.v1.SearchResponse\x12P\n\tAddModels\x12 .cloudsketch.v1.AddModelsRequest\x1a!.cloudsketch.v1.AddModelsResponse\x12N\n\x0cGetIndexInfo\x12#.cloudsketch.v1.GetIndexInfoRequest\x1a\x19.cloudsketch.v1.IndexInfob\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1e\x63loudsketch/v1/retrieval.proto\x12\x0e\x63loudsketch.v1\x1a\x1b\x63loudsketch/v1/common.proto\"l\n\rSearchRequest\x12%\n\x06sketch\x18\x01 \x01(\x0b\x32\x15.cloudsketch.v1.Image\x12\t\n\x01k\x18\x02 \x01(\r\x12\x10\n\x08\x63\x61tegory\x18\x03 \x01(\t\x12\x17\n\x0fwith_thumbnails\x18\x04 \x01(\x08\"\xe3\x01\n\x03Hit\x12\x10\n\x08model_id\x18\x01 \x01(\t\x12\x10\n\x08\x63\x61tegory\x18\x02 \x01(\t\x12\r\n\x05score\x18\x03 \x01(\x02\x12\x12\n\nview_index\x18\x04 \x01(\r\x12,\n\x0eview_direction\x18\x05 \x01(\x0b\x32\x14.cloudsketch.v1.Vec3\x12+\n\x0bview_camera\x18\x06 \x01(\x0b\x32\x16.cloudsketch.v1.Camera\x12\x10\n\x08roll_deg\x18\x07 \x01(\x02\x12(\n\tthumbnail\x18\x08 \x01(\x0b\x32\x15.cloudsketch.v1.Image\"3\n\x0eSearchResponse\x12!\n\x04hits\x18\x01 \x03(\x0b\x32\x13.cloudsketch.v1.Hit\"N\n\x08NewModel\x12\x10\n\x08\x63\x61tegory\x18\x01 \x01(\t\x12\x0c\n\x04name\x18\x02 \x01(\t\x12\"\n\x04mesh\x18\x03 \x01(\x0b\x32\x14.cloudsketch.v1.Mesh\"<\n\x10\x41\x64\x64ModelsRequest\x12(\n\x06models\x18\x01 \x03(\x0b\x32\x18.cloudsketch.v1.NewModel\"<\n\x11\x41\x64\x64ModelsResponse\x12\x11\n\tmodel_ids\x18\x01 \x03(\t\x12\x14\n\x0ctotal_models\x18\x02 \x01(\r\"\x15\n\x13GetIndexInfoRequest\"\xbf\x02\n\tIndexInfo\x12\x12\n\ndescriptor\x18\x01 \x01(\t\x12\x0f\n\x07\x62\x61\x63kend\x18\x02 \x01(\t\x12\x10\n\x08view_set\x18\x03 \x01(\t\x12\x0e\n\x06models\x18\x04 \x01(\r\x12\r\n\x05views\x18\x05 \x01(\r\x12\x12\n\ncategories\x18\x06 \x03(\t\x12\x0f\n\x07\x63reated\x18\x07 \x01(\t\x12\x35\n\x0e\x63\x61tegory_turns\x18\x08 \x03(\x0b\x32\x1d.cloudsketch.v1.CategoryTurns\x12H\n\x10\x63\x61tegory_offsets\x18\t \x03(\x0b\x32..cloudsketch.v1.IndexInfo.CategoryOffsetsEntry\x1a\x36\n\x14\x43\x61tegoryOffsetsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x02:\x02\x38\x01\"2\n\rCategoryTurns\x12\x10\n\x08\x63\x61tegory\x18\x01 \x01(\t\x12\x0f\n\x07\x64\x65grees\x18\x02 \x03(\r2\xf6\x01\n\tRetrieval\x12G\n\x06Search\x12\x1d.cloudsketch.v1.SearchRequest\x1a\x1e.cloudsketch.v1.SearchResponse\x12P\n\tAddModels\x12 .cloudsketch.v1.AddModelsRequest\x1a!.cloudsketch.v1.AddModelsResponse\x12N\n\x0cGetIndexInfo\x12#.cloudsketch.v1.GetIndexInfoRequest\x1a\x19.cloudsketch.v1.IndexInfob\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -35,25 +35,25 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_INDEXINFO_CATEGORYOFFSETSENTRY']._loaded_options = None
   _globals['_INDEXINFO_CATEGORYOFFSETSENTRY']._serialized_options = b'8\001'
   _globals['_SEARCHREQUEST']._serialized_start=79
-  _globals['_SEARCHREQUEST']._serialized_end=162
-  _globals['_HIT']._serialized_start=165
-  _globals['_HIT']._serialized_end=350
-  _globals['_SEARCHRESPONSE']._serialized_start=352
-  _globals['_SEARCHRESPONSE']._serialized_end=403
-  _globals['_NEWMODEL']._serialized_start=405
-  _globals['_NEWMODEL']._serialized_end=483
-  _globals['_ADDMODELSREQUEST']._serialized_start=485
-  _globals['_ADDMODELSREQUEST']._serialized_end=545
-  _globals['_ADDMODELSRESPONSE']._serialized_start=547
-  _globals['_ADDMODELSRESPONSE']._serialized_end=607
-  _globals['_GETINDEXINFOREQUEST']._serialized_start=609
-  _globals['_GETINDEXINFOREQUEST']._serialized_end=630
-  _globals['_INDEXINFO']._serialized_start=633
-  _globals['_INDEXINFO']._serialized_end=952
-  _globals['_INDEXINFO_CATEGORYOFFSETSENTRY']._serialized_start=898
-  _globals['_INDEXINFO_CATEGORYOFFSETSENTRY']._serialized_end=952
-  _globals['_CATEGORYTURNS']._serialized_start=954
-  _globals['_CATEGORYTURNS']._serialized_end=1004
-  _globals['_RETRIEVAL']._serialized_start=1007
-  _globals['_RETRIEVAL']._serialized_end=1253
+  _globals['_SEARCHREQUEST']._serialized_end=187
+  _globals['_HIT']._serialized_start=190
+  _globals['_HIT']._serialized_end=417
+  _globals['_SEARCHRESPONSE']._serialized_start=419
+  _globals['_SEARCHRESPONSE']._serialized_end=470
+  _globals['_NEWMODEL']._serialized_start=472
+  _globals['_NEWMODEL']._serialized_end=550
+  _globals['_ADDMODELSREQUEST']._serialized_start=552
+  _globals['_ADDMODELSREQUEST']._serialized_end=612
+  _globals['_ADDMODELSRESPONSE']._serialized_start=614
+  _globals['_ADDMODELSRESPONSE']._serialized_end=674
+  _globals['_GETINDEXINFOREQUEST']._serialized_start=676
+  _globals['_GETINDEXINFOREQUEST']._serialized_end=697
+  _globals['_INDEXINFO']._serialized_start=700
+  _globals['_INDEXINFO']._serialized_end=1019
+  _globals['_INDEXINFO_CATEGORYOFFSETSENTRY']._serialized_start=965
+  _globals['_INDEXINFO_CATEGORYOFFSETSENTRY']._serialized_end=1019
+  _globals['_CATEGORYTURNS']._serialized_start=1021
+  _globals['_CATEGORYTURNS']._serialized_end=1071
+  _globals['_RETRIEVAL']._serialized_start=1074
+  _globals['_RETRIEVAL']._serialized_end=1320
 # @@protoc_insertion_point(module_scope)

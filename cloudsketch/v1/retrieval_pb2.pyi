@@ -8,17 +8,19 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 DESCRIPTOR: _descriptor.FileDescriptor
 
 class SearchRequest(_message.Message):
-    __slots__ = ("sketch", "k", "category")
+    __slots__ = ("sketch", "k", "category", "with_thumbnails")
     SKETCH_FIELD_NUMBER: _ClassVar[int]
     K_FIELD_NUMBER: _ClassVar[int]
     CATEGORY_FIELD_NUMBER: _ClassVar[int]
+    WITH_THUMBNAILS_FIELD_NUMBER: _ClassVar[int]
     sketch: _common_pb2.Image
     k: int
     category: str
-    def __init__(self, sketch: _Optional[_Union[_common_pb2.Image, _Mapping]] = ..., k: _Optional[int] = ..., category: _Optional[str] = ...) -> None: ...
+    with_thumbnails: bool
+    def __init__(self, sketch: _Optional[_Union[_common_pb2.Image, _Mapping]] = ..., k: _Optional[int] = ..., category: _Optional[str] = ..., with_thumbnails: _Optional[bool] = ...) -> None: ...
 
 class Hit(_message.Message):
-    __slots__ = ("model_id", "category", "score", "view_index", "view_direction", "view_camera", "roll_deg")
+    __slots__ = ("model_id", "category", "score", "view_index", "view_direction", "view_camera", "roll_deg", "thumbnail")
     MODEL_ID_FIELD_NUMBER: _ClassVar[int]
     CATEGORY_FIELD_NUMBER: _ClassVar[int]
     SCORE_FIELD_NUMBER: _ClassVar[int]
@@ -26,6 +28,7 @@ class Hit(_message.Message):
     VIEW_DIRECTION_FIELD_NUMBER: _ClassVar[int]
     VIEW_CAMERA_FIELD_NUMBER: _ClassVar[int]
     ROLL_DEG_FIELD_NUMBER: _ClassVar[int]
+    THUMBNAIL_FIELD_NUMBER: _ClassVar[int]
     model_id: str
     category: str
     score: float
@@ -33,7 +36,8 @@ class Hit(_message.Message):
     view_direction: _common_pb2.Vec3
     view_camera: _common_pb2.Camera
     roll_deg: float
-    def __init__(self, model_id: _Optional[str] = ..., category: _Optional[str] = ..., score: _Optional[float] = ..., view_index: _Optional[int] = ..., view_direction: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., view_camera: _Optional[_Union[_common_pb2.Camera, _Mapping]] = ..., roll_deg: _Optional[float] = ...) -> None: ...
+    thumbnail: _common_pb2.Image
+    def __init__(self, model_id: _Optional[str] = ..., category: _Optional[str] = ..., score: _Optional[float] = ..., view_index: _Optional[int] = ..., view_direction: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., view_camera: _Optional[_Union[_common_pb2.Camera, _Mapping]] = ..., roll_deg: _Optional[float] = ..., thumbnail: _Optional[_Union[_common_pb2.Image, _Mapping]] = ...) -> None: ...
 
 class SearchResponse(_message.Message):
     __slots__ = ("hits",)

@@ -7,6 +7,10 @@ rendered at OVERSAMPLE times its side, cropped to the model's bounding box plus 
 the model's aspect is kept, the shorter side padded with white), the model's gray levels
 stretched to [DARKEST, LIGHTEST], the view's contour lines drawn dark over it, and resized to the
 thumbnail's side with an area filter.
+
+The index build makes the thumbnail of every database view from the render it draws anyway (the
+view's camera at SIDE * OVERSAMPLE pixels, the database drawings' size), so a hit at a database
+view needs no render at query time; a hit at a view refinement drew, or a model added later, is rendered then.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import numpy as np
 from cloudsketch.v1 import common_pb2, render_pb2
 from services.core import formats
 
+SIDE = 128  # the thumbnails' side the index build stores (a session with another side renders them)
 OVERSAMPLE = 2
 MARGIN = 0.05  # each side, as a fraction of the model's longer extent
 MODEL_BELOW = 250  # gray levels below this are the model (the renderer's background is 255, its model <= 215)
@@ -51,7 +56,16 @@ def framed(shaded: np.ndarray, lines: np.ndarray, size: int) -> np.ndarray:
     return np.clip(np.rint(small), 0, 255).astype(np.uint8)
 
 
+def png(shaded: np.ndarray, lines: np.ndarray, size: int = SIDE) -> bytes:
+    """framed() as PNG bytes."""
+    return formats.encode_png(framed(shaded, lines, size))
+
+
+def as_image(data: bytes, size: int) -> common_pb2.Image:
+    return common_pb2.Image(data=data, format="png", width=size, height=size)
+
+
 def image(view: render_pb2.RenderedView, size: int) -> common_pb2.Image:
     """A RenderedView (shaded and line drawing) as a hit's thumbnail PNG."""
-    thumb = framed(formats.load_image(view.shaded.data), formats.load_image(view.line_drawing.data), size)
-    return common_pb2.Image(data=formats.encode_png(thumb), format="png", width=size, height=size)
+    shaded, lines = formats.load_image(view.shaded.data), formats.load_image(view.line_drawing.data)
+    return as_image(png(shaded, lines, size), size)

@@ -81,9 +81,11 @@ def fit_and_index(
     view_set_name: str,
     camera_params: dict | None = None,
     timings: dict | None = None,
+    thumbnails: Sequence[Sequence[bytes]] | None = None,
 ) -> SketchIndex:
-    """Fit the descriptor on every model's descriptor_input()s (one list per model), then index them.
-    timings: receives the seconds of "fit" and "encode"."""
+    """Fit the descriptor on every model's descriptor_input()s (one list per model), then index them,
+    with each model's view thumbnails when given (one list per model). timings: receives the seconds
+    of "fit" and "encode"."""
     if not models:
         raise ValueError("index build: no models")
     index = SketchIndex.create(descriptor, backend, view_set_name, camera_params)
@@ -105,8 +107,9 @@ def fit_and_index(
         descriptor.fit(flat, **labels)
         encode = lambda drawings: np.stack([descriptor.compute(d) for d in drawings])  # noqa: E731
     fitted = time.perf_counter()
-    for m, data in zip(models, inputs, strict=True):
-        index.add_encoded(m.model_id, m.category, m.source, encode(data), m.directions, m.faces)
+    for i, (m, data) in enumerate(zip(models, inputs, strict=True)):
+        thumbs = thumbnails[i] if thumbnails is not None else ()
+        index.add_encoded(m.model_id, m.category, m.source, encode(data), m.directions, m.faces, thumbs)
     if timings is not None:
         timings.update(fit=fitted - start, encode=time.perf_counter() - fitted)
     return index
@@ -181,8 +184,10 @@ class BuildPlan:
         desc = self.spec.make()
         backend_obj = make_backend(backend or self.config.backend, desc.dim, self.config)
         metas = [ModelDrawings(e.id, e.category, str(e.path), (), self.drawing.directions) for e in entries]
-        inputs = [m.inputs for m in described]
-        return fit_and_index(desc, backend_obj, metas, inputs, self.view_set, self.drawing.camera_params, timings)
+        inputs, thumbs = [m.inputs for m in described], [m.thumbnails for m in described]
+        return fit_and_index(
+            desc, backend_obj, metas, inputs, self.view_set, self.drawing.camera_params, timings, thumbs
+        )
 
 
 def stage_seconds(described: Sequence[ModelViews], timings: dict | None = None) -> dict:

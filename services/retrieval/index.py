@@ -26,6 +26,7 @@ from .class_pooling import ClassPooling
 from .descriptor import Descriptor
 from .query_turns import QueryTurns, turn_image
 from .records import VIEW_DTYPE, CatalogEntry, Hit
+from .thumbnail_store import ThumbnailStore
 from .view_refinement import ViewDrawer, ViewRefinement
 
 REFINED_RINGS_KEPT = 2048  # described rings of view refinement (6 views of galif-cnn's 1,128 floats: 27 KB each)
@@ -109,6 +110,8 @@ class SketchIndex:
         # View refinement's rings, described (services.retrieval.view_refinement): a model's ring
         # around a database view is the same at every search that draws it.
         self.refined_views: Lru[np.ndarray] = Lru(REFINED_RINGS_KEPT)
+        self._thumbnails = ThumbnailStore()
+        self._first_rows: list[int] = []  # model position -> its first view row
 
     @classmethod
     def create(
@@ -194,9 +197,17 @@ class SketchIndex:
         return self.add_encoded(model_id, category, source, vectors, directions, faces)
 
     def add_encoded(
-        self, model_id: str, category: str, source: str, vectors: np.ndarray, directions, faces: int | None = None
+        self,
+        model_id: str,
+        category: str,
+        source: str,
+        vectors: np.ndarray,
+        directions,
+        faces: int | None = None,
+        thumbnails: Sequence[bytes] = (),
     ) -> CatalogEntry:
-        """Append precomputed (V, dim) descriptor vectors of V view directions (V, 3)."""
+        """Append precomputed (V, dim) descriptor vectors of V view directions (V, 3), with the views'
+        thumbnails (V PNGs, services.core.thumbnails) when the caller made them."""
         vectors = np.asarray(vectors, dtype=np.float32)
         dirs = _unit_directions(directions, model_id)
         if vectors.ndim != 2 or vectors.shape != (len(dirs), self.backend.dim):
@@ -210,7 +221,7 @@ class SketchIndex:
                 str(model_id), str(category), str(source), None if faces is None else int(faces), len(dirs)
             )
             self.backend.add(vectors, StoredModel(entry, dirs))
-            self._append(entry, dirs)
+            self._append(entry, dirs, thumbnails)
         return entry
 
     @contextlib.contextmanager
@@ -231,8 +242,10 @@ class SketchIndex:
         if model_id in self._by_id:
             raise ValueError(f"model {model_id!r} is already in the index")
 
-    def _append(self, entry: CatalogEntry, dirs: np.ndarray) -> None:
+    def _append(self, entry: CatalogEntry, dirs: np.ndarray, thumbnails: Sequence[bytes] = ()) -> None:
         pos = len(self._models)
+        self._first_rows.append(len(self._views))
+        self._thumbnails.extend(len(dirs), thumbnails)
         code = self._categories.setdefault(entry.category, len(self._categories))
         rows = np.zeros(len(dirs), dtype=VIEW_DTYPE)
         rows["model"], rows["view"], rows["direction"] = pos, np.arange(len(dirs)), dirs
@@ -240,6 +253,19 @@ class SketchIndex:
         self._by_id[entry.model_id] = pos
         self._model_category = np.append(self._model_category, np.int32(code))
         self._views = np.concatenate([self._views, rows])
+
+    def thumbnail(self, hit: Hit) -> bytes | None:
+        """The build's thumbnail of the hit's view (PNG, services.core.thumbnails.SIDE), or None: a hit
+        at a view refinement drew or turned by a roll is not that view, and a model added after the
+        build has none."""
+        with self._current():
+            pos = self._by_id.get(hit.model_id)
+            if hit.roll_deg or pos is None or not 0 <= hit.view_index < self._models[pos].views:
+                return None
+            row = self._first_rows[pos] + int(hit.view_index)
+            if not np.allclose(hit.direction, self._views["direction"][row], atol=1e-6):
+                return None
+            return self._thumbnails.get(row)
 
     # --- search -------------------------------------------------------------------------------
     def search(self, query: np.ndarray | QueryVectors, options: SearchOptions = SearchOptions()) -> list[Hit]:
@@ -394,27 +420,23 @@ class SketchIndex:
     def save(self, directory: str | os.PathLike) -> Path:
         """Write the index into `directory`, replacing a previous index there as a whole
         (services.retrieval.persistence)."""
-        with self._lock:
-            return persistence.save_whole(
-                directory,
-                lambda tmp: persistence.write_files(
-                    tmp,
-                    self.descriptor,
-                    self.backend,
-                    self._views,
-                    self._models,
-                    {
-                        "view_set": self.view_set,
-                        "camera": self.camera_params,
-                        "models": self.model_count,
-                        "views": self.view_count,
-                        "categories": self.categories,
-                        "category_turns": {c: list(d) for c, d in self._category_turns.items()},
-                        "category_offsets": self._category_offsets,
-                        "created": self.created,
-                    },
-                ),
-            )
+        with self._lock:  # one consistent state: no model added half-way through
+            described = {
+                "view_set": self.view_set,
+                "camera": self.camera_params,
+                "models": self.model_count,
+                "views": self.view_count,
+                "categories": self.categories,
+                "category_turns": {c: list(d) for c, d in self._category_turns.items()},
+                "category_offsets": self._category_offsets,
+                "created": self.created,
+            }
+
+            def write(tmp: Path) -> None:  # the thumbnails first: write_files lists every file it finds
+                self._thumbnails.save(tmp)
+                persistence.write_files(tmp, self.descriptor, self.backend, self._views, self._models, described)
+
+            return persistence.save_whole(directory, write)
 
     @classmethod
     def load(
@@ -436,6 +458,11 @@ class SketchIndex:
             index._categories.setdefault(m.category, len(index._categories))
         index._model_category = np.array([index._categories[m.category] for m in saved.models], dtype=np.int32)
         index._views = saved.views
+        index._first_rows = np.unique(saved.views["model"], return_index=True)[1].tolist()
+        try:
+            index._thumbnails = ThumbnailStore.load(directory, len(saved.views))
+        except (OSError, ValueError) as exc:
+            raise persistence.IndexIntegrityError(f"{directory}: thumbnails: {exc}") from None
         try:
             index.set_category_calibration(manifest.get("category_turns", {}), manifest.get("category_offsets", {}))
         except ValueError as exc:

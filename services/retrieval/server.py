@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Iterator
 
 import faiss
 import grpc
 import numpy as np
 
 from cloudsketch.v1 import common_pb2, render_pb2, render_pb2_grpc, retrieval_pb2, retrieval_pb2_grpc
-from services.core import convert, formats
+from services.core import convert, formats, thumbnails
 from services.core.camera import DEFAULT_SIZE
 from services.core.client import downstream_timeout, service_channel
 from services.core.config import load
@@ -33,7 +34,9 @@ log = logging.getLogger("cloudsketch.retrieval")
 EXPENSIVE = frozenset({"Search", "AddModels"})
 
 
-def hit_message(hit: Hit, index: SketchIndex) -> retrieval_pb2.Hit:
+def hit_message(hit: Hit, index: SketchIndex, with_thumbnail: bool = False) -> retrieval_pb2.Hit:
+    """The hit as sent; with_thumbnail: with the build's thumbnail of its view when the index has one."""
+    png = index.thumbnail(hit) if with_thumbnail else None
     return retrieval_pb2.Hit(
         model_id=hit.model_id,
         category=hit.category,
@@ -42,6 +45,7 @@ def hit_message(hit: Hit, index: SketchIndex) -> retrieval_pb2.Hit:
         view_direction=convert.vec3_to_proto(hit.direction),
         view_camera=convert.camera_to_proto(index.view_camera(hit.direction, hit.roll_deg)),
         roll_deg=float(hit.roll_deg),
+        thumbnail=thumbnails.as_image(png, thumbnails.SIDE) if png else None,
     )
 
 
@@ -68,14 +72,16 @@ class RetrievalServicer(retrieval_pb2_grpc.RetrievalServicer):
             drawer=lambda requests: self._draw(requests, context),
         )
         hits = self.index.search(sketch, options)
-        return retrieval_pb2.SearchResponse(hits=[hit_message(h, self.index) for h in hits])
+        return retrieval_pb2.SearchResponse(hits=[hit_message(h, self.index, request.with_thumbnails) for h in hits])
 
     def _line_mode(self) -> int:
         """The render request's line mode: the one the index was drawn with."""
         return convert.LINE_MODE_ENUMS.get(self.index.camera_params.get("line_mode", self.config.line_mode), 0)
 
-    def _draw(self, requests, context) -> list[list[np.ndarray]]:
-        """View refinement's drawings, by the render service: one RenderViews per model, concurrently."""
+    def _draw(self, requests, context) -> Iterator[list[np.ndarray]]:
+        """View refinement's drawings, by the render service: one RenderViews per model, all sent at
+        once; each model's drawings are yielded as its answer comes (in the requests' order), so that
+        refinement describes one model's ring while the render service draws the next."""
         timeout = downstream_timeout(context, self.config.downstream_timeout_s)
         futures = [
             self._render.RenderViews.future(
@@ -89,15 +95,19 @@ class RetrievalServicer(retrieval_pb2_grpc.RetrievalServicer):
             )
             for model_id, cameras in requests
         ]
+        return self._drawings_of(futures)
+
+    def _drawings_of(self, futures) -> Iterator[list[np.ndarray]]:
         try:
-            return [
-                [formats.load_image(v.line_drawing.data, name="line drawing") for v in f.result().views]
-                for f in futures
-            ]
+            for f in futures:
+                yield [formats.load_image(v.line_drawing.data, name="line drawing") for v in f.result().views]
         except grpc.RpcError as exc:
             raise view_refinement.DrawingUnavailable(
                 f"render service at {self.config.render_address}: {exc.code().name}: {exc.details()}"
             ) from exc
+        finally:  # a refinement that stopped early (an error, a cancelled call) leaves no drawing running
+            for f in futures:
+                f.cancel()
 
     def AddModels(self, request, context):
         if not request.models:

@@ -11,17 +11,19 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from cloudsketch.v1 import render_pb2
+from services.core import thumbnails
 from services.core.camera import Camera
 from services.core.limits import InvalidInput
 
 from .descriptor import Descriptor, LocalFeatureDescriptor, make_descriptor
 
-DRAWING_SIZE = {"width": 256, "height": 256}  # the database drawings' camera image size
+# The database drawings' camera image size; also the renders each view's thumbnail is framed from
+DRAWING_SIZE = {"width": thumbnails.SIDE * thumbnails.OVERSAMPLE, "height": thumbnails.SIDE * thumbnails.OVERSAMPLE}
 # What an Array message may hold: the descriptors' inputs, nothing that needs pickling.
 WIRE_DTYPES = frozenset({"uint8", "int32", "int64", "float32", "float64"})
 
@@ -54,11 +56,13 @@ class DescriptorSpec:
 
 @dataclass
 class ModelViews:
-    """One model's descriptor inputs (one per view) and the seconds each stage took."""
+    """One model's descriptor inputs and thumbnails (PNG bytes, thumbnails.SIDE), one of each per
+    view, and the seconds each stage took (drawing includes the thumbnails)."""
 
     inputs: list
     draw_s: float = 0.0
     describe_s: float = 0.0
+    thumbnails: list[bytes] = field(default_factory=list)
 
 
 def descriptor_input(descriptor: Descriptor | None, drawing: np.ndarray):
@@ -74,14 +78,16 @@ def render_views(renderer, mesh, directions: np.ndarray) -> list:
 
 
 def describe_renders(renders: Sequence, line_mode: str, descriptor: Descriptor | None, draw_s: float) -> ModelViews:
-    """Line drawings of the renders (the rest of drawing, on the CPU), then their descriptor inputs."""
+    """Line drawings of the renders and the views' thumbnails (the rest of drawing, on the CPU), then
+    their descriptor inputs."""
     from services.render.line_drawing import line_drawing
 
     start = time.perf_counter()
     drawings = [line_drawing(r, line_mode) for r in renders]
+    thumbs = [thumbnails.png(r.color, d) for r, d in zip(renders, drawings, strict=True)]
     drawn = time.perf_counter()
     inputs = [descriptor_input(descriptor, d) for d in drawings]
-    return ModelViews(inputs, draw_s + drawn - start, time.perf_counter() - drawn)
+    return ModelViews(inputs, draw_s + drawn - start, time.perf_counter() - drawn, thumbs)
 
 
 # --- the wire form -------------------------------------------------------------------------------
@@ -125,6 +131,7 @@ def model_to_proto(name: str, views: ModelViews) -> render_pb2.DescribedModel:
         views=[input_to_proto(v) for v in views.inputs],
         draw_seconds=views.draw_s,
         describe_seconds=views.describe_s,
+        thumbnails=views.thumbnails,
     )
 
 
@@ -133,4 +140,6 @@ def model_from_proto(msg: render_pb2.DescribedModel, views: int) -> ModelViews:
     if len(msg.views) != views:
         raise InvalidInput(msg.name or "model", f"{len(msg.views)} views, expected {views}")
     inputs = [input_from_proto(v, f"{msg.name}.views[{i}]") for i, v in enumerate(msg.views)]
-    return ModelViews(inputs, msg.draw_seconds, msg.describe_seconds)
+    if len(msg.thumbnails) not in (0, views):  # none: a render service of a version without them
+        raise InvalidInput(msg.name or "model", f"{len(msg.thumbnails)} thumbnails, expected {views}")
+    return ModelViews(inputs, msg.draw_seconds, msg.describe_seconds, list(msg.thumbnails))

@@ -17,7 +17,7 @@ and a drawer.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
@@ -33,8 +33,9 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("cloudsketch.retrieval")
 
-# [(model_id, cameras), ...] -> each model's line drawings, one per camera (dark strokes on white)
-ViewDrawer = Callable[[Sequence[tuple[str, Sequence[Camera]]]], list[list[np.ndarray]]]
+# [(model_id, cameras), ...] -> each model's line drawings, one per camera (dark strokes on white), in
+# the requests' order; an iterator may yield them as they are drawn (refinement describes as they come)
+ViewDrawer = Callable[[Sequence[tuple[str, Sequence[Camera]]]], Iterable[list[np.ndarray]]]
 
 
 class DrawingUnavailable(RuntimeError):

@@ -25,7 +25,7 @@ from cloudsketch.v1 import (
     session_pb2,
     session_pb2_grpc,
 )
-from services.core import convert, formats
+from services.core import convert, formats, thumbnails
 from services.core.auth import caller
 from services.core.camera import Camera
 from services.core.cancellation import Cancelled, checkpoint
@@ -39,7 +39,7 @@ from services.core.model_store import ModelStore
 from services.core.server import ServiceBinding
 from services.core.strokes import strokes_to_image
 
-from . import progress, records, rerank, thumbnails
+from . import progress, records, rerank
 from .config import SessionConfig
 from .store import StateStore, check_name
 from .store_factory import make_store
@@ -206,13 +206,19 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
         t0 = time.perf_counter()
         resp = self._call(
             self.retrieval.Search,
-            retrieval_pb2.SearchRequest(sketch=common_pb2.Image(data=png), k=k, category=request.category),
+            retrieval_pb2.SearchRequest(
+                sketch=common_pb2.Image(data=png),
+                k=k,
+                category=request.category,
+                with_thumbnails=self.config.thumbnail_size == thumbnails.SIDE,
+            ),
             context,
             "Search",
         )
         t1 = time.perf_counter()
         timings = {"search_s": t1 - t0}
         hits = [records.hit_to_dict(h) for h in resp.hits]
+        built = {h.model_id: h.thumbnail for h in resp.hits if h.thumbnail.data}  # the index's, of database views
         cloud = self._cloud(request.session_id) if doc["cloud"] else None
         if cloud is not None and self.config.rerank_top > 0 and hits:
             note(stage=progress.RERANK)
@@ -220,7 +226,7 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
             timings["rerank_s"] = time.perf_counter() - t1
         note(stage=progress.THUMBNAILS)
         t2 = time.perf_counter()
-        answer = self._answer(-1, hits, context)
+        answer = self._answer(-1, hits, context, built)
         timings["thumbnails_s"] = time.perf_counter() - t2
         note(stage=progress.STORE)
         checkpoint(context, "storing the iteration")  # a caller gone by now gets no iteration
@@ -243,17 +249,21 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
         answer.iteration = assigned["index"]
         return answer
 
-    def _answer(self, index: int, hits: list[dict], context) -> session_pb2.SubmitSketchResponse:
-        """The hits with their thumbnails, THUMBNAILS_IN_FLIGHT rendered at a time (the render service
-        caches views): one sketch's ten thumbnails must not take every render slot other users need."""
+    def _answer(self, index: int, hits: list[dict], context, built=None) -> session_pb2.SubmitSketchResponse:
+        """The hits with their thumbnails: the index build's (built: model id -> Image, for hits at
+        database views), the others rendered THUMBNAILS_IN_FLIGHT at a time (the render service
+        caches views): one sketch's thumbnails must not take every render slot other users need."""
         protos = [records.hit_to_proto(h) for h in hits]
         checkpoint(context, "thumbnails")
-        size, views = self.config.thumbnail_size, []
-        for start in range(0, len(protos), THUMBNAILS_IN_FLIGHT):
-            batch = protos[start : start + THUMBNAILS_IN_FLIGHT]
+        size, built = self.config.thumbnail_size, built or {}
+        todo = [p for p in protos if p.model_id not in built]
+        rendered = {}
+        for start in range(0, len(todo), THUMBNAILS_IN_FLIGHT):
+            batch = todo[start : start + THUMBNAILS_IN_FLIGHT]
             futures = [self._start(self.render.RenderViews, self._thumbnail_request(p), context) for p in batch]
-            views += [self._result(f, "thumbnail").views[0] for f in futures]
-        thumbs = [thumbnails.image(v, size) for v in views]
+            for p, f in zip(batch, futures, strict=True):
+                rendered[p.model_id] = thumbnails.image(self._result(f, "thumbnail").views[0], size)
+        thumbs = [built.get(p.model_id) or rendered[p.model_id] for p in protos]
         return session_pb2.SubmitSketchResponse(
             iteration=index,
             hits=[

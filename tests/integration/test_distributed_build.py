@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from cloudsketch.v1 import common_pb2, render_pb2, render_pb2_grpc
+from services.core import formats
 from services.render.server import RenderService, load_config
 from services.retrieval.build import BuildPlan, build_index
 from services.retrieval.index import SketchIndex
@@ -68,6 +69,9 @@ def assert_same_index(got: SketchIndex, want: SketchIndex) -> None:
     got_v, want_v = (i.backend._index.reconstruct_n(0, i.backend.ntotal) for i in (got, want))
     assert got_v.shape == want_v.shape
     np.testing.assert_allclose(got_v, want_v, atol=2e-4)
+    rows = range(want.view_count)  # each view's thumbnail, made where the view was drawn
+    assert [got._thumbnails.get(r) for r in rows] == [want._thumbnails.get(r) for r in rows]
+    assert want._thumbnails.stored == want.view_count
 
 
 def test_a_build_on_two_render_services_writes_the_local_build_s_index(store, local_index, render_addresses, tmp_path):
@@ -150,6 +154,7 @@ def test_describe_models_answers_one_input_per_view_for_each_model(render_addres
         assert len(model.views) == 3 and model.draw_seconds > 0
         feats = model.views[0].parts[0]
         assert feats.dtype == "uint8" and feats.shape[1] == 64 and not model.views[0].is_tuple
+        assert len(model.thumbnails) == 3 and formats.load_image(model.thumbnails[0]).shape[:2] == (128, 128)
 
 
 def test_an_answer_over_the_message_limit_is_refused_by_size(store, channel_to):

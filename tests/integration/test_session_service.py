@@ -485,29 +485,71 @@ def test_a_cancelled_call_ends_without_an_iteration_and_says_so(alice, scene):
     assert ended.iteration == -1 and len(alice.iterations(sid).iterations) == 0
 
 
-def test_one_sketchs_thumbnails_hold_at_most_two_render_calls_at_once(models_dir, index_dir, scene, monkeypatch):
-    """Ten thumbnails rendered all at once would take every render slot other users' calls need."""
+def _counting_render_views(monkeypatch) -> dict:
+    """RenderViews counted while it runs (the real call): {"calls", "most" at once, "now"}."""
     from services.render.server import RenderServicer
-    from services.session.server import THUMBNAILS_IN_FLIGHT
 
-    real, lock, now, most = RenderServicer.RenderViews, threading.Lock(), [0], [0]
+    real, lock, seen = RenderServicer.RenderViews, threading.Lock(), {"calls": 0, "most": 0, "now": 0}
 
-    def counted(self, request, context):  # the real call, counted while it runs
+    def counted(self, request, context):
         with lock:
-            now[0] += 1
-            most[0] = max(most[0], now[0])
+            seen["calls"] += 1
+            seen["now"] += 1
+            seen["most"] = max(seen["most"], seen["now"])
         try:
             time.sleep(0.05)  # long enough that calls sent together overlap
             return real(self, request, context)
         finally:
             with lock:
-                now[0] -= 1
+                seen["now"] -= 1
 
     monkeypatch.setattr(RenderServicer, "RenderViews", counted)
+    return seen
+
+
+def test_one_sketchs_thumbnails_hold_at_most_two_render_calls_at_once(models_dir, index_dir, scene, monkeypatch):
+    """Ten thumbnails rendered all at once would take every render slot other users' calls need.
+    (A thumbnail side other than the index build's: every thumbnail is rendered.)"""
+    from services.session.server import THUMBNAILS_IN_FLIGHT
+
+    seen = _counting_render_views(monkeypatch)
     ns = f"test-{time.time_ns()}"
-    with _stack(models_dir, index_dir, SHARED_REDIS, namespace=ns) as s:
+    with _stack(models_dir, index_dir, SHARED_REDIS, namespace=ns, thumbnail_size=96) as s:
         with SessionClient(s.addresses["session"], ALICE) as client:
             info, first = _new_session(client, scene)
             assert len(first.hits) == 10 and all(h.thumbnail.data for h in first.hits)
+            assert formats.load_image(first.hits[0].thumbnail.data).shape[:2] == (96, 96)
             client.delete(info.session_id)
-    assert most[0] == THUMBNAILS_IN_FLIGHT == 2
+    assert seen["most"] == THUMBNAILS_IN_FLIGHT == 2
+
+
+def test_thumbnails_of_database_views_come_from_the_index_not_the_renderer(models_dir, index_dir, scene, monkeypatch):
+    """The index build made every database view's thumbnail: a sketch renders only its refinement's
+    rings and the thumbnails of hits that refinement moved to a view it drew."""
+    from services.retrieval.index import SketchIndex
+    from services.retrieval.records import Hit
+
+    index = SketchIndex.load(index_dir)
+    seen = _counting_render_views(monkeypatch)
+    ns = f"test-{time.time_ns()}"
+    with _stack(models_dir, index_dir, SHARED_REDIS, namespace=ns) as s:  # its own render cache: empty
+        with SessionClient(s.addresses["session"], ALICE) as client:
+            info, first = _new_session(client, scene)
+            client.delete(info.session_id)
+    stored = [
+        index.thumbnail(
+            Hit(
+                h.hit.model_id,
+                h.hit.category,
+                0.0,
+                h.hit.view_index,
+                tuple(convert.vec3_from_proto(h.hit.view_direction)),
+            )
+        )
+        for h in first.hits
+    ]
+    at_views = [png is not None for png in stored]
+    assert len(first.hits) == 10 and sum(at_views) >= 5, at_views  # most hits are at database views
+    assert all(png == h.thumbnail.data for png, h in zip(stored, first.hits, strict=True) if png is not None)
+    rings = seen["calls"] - at_views.count(False)  # the rest: one RenderViews per refined model
+    assert 1 <= rings <= 4, (seen["calls"], at_views)

@@ -132,6 +132,24 @@ def test_a_ring_drawn_once_is_not_drawn_again(small_index, drawer):
     assert len(drawn) == 2 * rings == len(small_index.refined_views)
 
 
+def test_rings_are_described_as_the_drawer_yields_them(small_index, drawer):
+    """A drawer that yields each model's drawings as they come (the retrieval service's, from the
+    render service's answers) has each ring described before it is asked for the next model's."""
+    described_before = []
+
+    def one_at_a_time(requests):
+        for request in requests:
+            described_before.append(len(small_index.refined_views))
+            yield drawer([request])[0]
+
+    sketch = _sketch(small_index, small_index.models[3].model_id, OFF_VIEW)
+    small_index.refined_views = Lru(64)
+    lazy = small_index.search(sketch, SearchOptions(k=4, refinement=RING, drawer=one_at_a_time))
+    assert len(described_before) >= 2 and described_before == list(range(len(described_before)))
+    small_index.refined_views = Lru(64)
+    assert small_index.search(sketch, SearchOptions(k=4, refinement=RING, drawer=drawer)) == lazy
+
+
 def test_pooled_scores_move_by_the_models_share(small_index, drawer):
     sketch = _sketch(small_index, small_index.models[1].model_id, OFF_VIEW)
     pooling = ClassPooling(0.5, 1)

@@ -1,0 +1,126 @@
+"""The index build's thumbnails of its database views: made from the build's own renders, kept
+through save and load, and given only for hits at those views (real meshes, real rendering)."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+
+import numpy as np
+import pytest
+
+from services.core import formats, thumbnails
+from services.core.formats import load_mesh
+from services.core.geometry import normalize_mesh
+from services.render.line_drawing import line_drawing
+from services.render.pyrender_renderer import PyrenderRenderer
+from services.retrieval.index import SketchIndex
+from services.retrieval.persistence import IndexIntegrityError
+from services.retrieval.records import Hit
+from services.retrieval.thumbnail_store import DATA, OFFSETS, ThumbnailStore
+
+VIEWS = "fibonacci-12"
+
+
+@pytest.fixture(scope="module")
+def built(psb_dir, tmp_path_factory):
+    """A chair and a cup, galif-bof on 12 views, built by the index build's code -> its directory."""
+    from services.retrieval.build import build_index
+
+    root = tmp_path_factory.mktemp("models")
+    for cls in ("Chair", "Cup"):
+        (root / cls).mkdir()
+        path = min((psb_dir / cls).glob("*.off"), key=lambda p: int(p.stem))
+        shutil.copy(path, root / cls / path.name)
+    out = tmp_path_factory.mktemp("index") / "idx"
+    build_index(root, out, descriptor="galif-bof", view_set=VIEWS, vocab_size=32, workers=1, progress=False)
+    return out
+
+
+def _hit(index: SketchIndex, model_id: str, view: int, **changes) -> Hit:
+    row = index.views[index.views["model"] == [m.model_id for m in index.models].index(model_id)][view]
+    hit = Hit(model_id, model_id.split("/")[0], 0.5, view, tuple(float(x) for x in row["direction"]))
+    return dataclasses.replace(hit, **changes)
+
+
+def test_every_database_view_has_the_thumbnail_a_render_of_its_camera_gives(built):
+    index = SketchIndex.load(built)
+    assert (built / DATA).is_file() and (built / OFFSETS).is_file()
+    renderer = PyrenderRenderer()
+    try:
+        for model in index.models:
+            mesh, _ = normalize_mesh(load_mesh(model.source))
+            for view in (0, 7):
+                hit = _hit(index, model.model_id, view)
+                stored = formats.load_image(index.thumbnail(hit))
+                assert stored.shape == (thumbnails.SIDE, thumbnails.SIDE)
+                camera = index.view_camera(hit.direction)  # what the session would render: the hit's camera
+                result = renderer.render(mesh, camera)
+                fresh = thumbnails.framed(result.color, line_drawing(result, "contours+creases"), thumbnails.SIDE)
+                assert np.abs(stored.astype(int) - fresh.astype(int)).mean() < 1.0
+                assert (stored < 200).mean() > 0.1  # the model, not an empty frame
+    finally:
+        renderer.close()
+
+
+def test_no_thumbnail_for_a_view_the_build_did_not_draw(built):
+    index = SketchIndex.load(built)
+    model = index.models[0].model_id
+    assert index.thumbnail(_hit(index, model, 3)) is not None
+    assert index.thumbnail(_hit(index, model, 3, direction=(0.0, 0.0, 1.0))) is None  # refined to another view
+    assert index.thumbnail(_hit(index, model, 3, roll_deg=90.0)) is None  # turned
+    assert index.thumbnail(_hit(index, model, 3, view_index=99)) is None  # no such view
+    assert index.thumbnail(dataclasses.replace(_hit(index, model, 3), model_id="Cup/none")) is None
+
+
+def test_thumbnails_survive_adding_a_model_and_saving_again(built, psb_dir, tmp_path):
+    index = SketchIndex.load(built)
+    before = {m.model_id: index.thumbnail(_hit(index, m.model_id, 5)) for m in index.models}
+    path = min((psb_dir / "Vase").glob("*.off"), key=lambda p: int(p.stem))
+    vectors = np.eye(len(index.views[index.views["model"] == 0]), index.backend.dim, dtype=np.float32)
+    directions = index.views[index.views["model"] == 0]["direction"]
+    index.add_encoded("Vase/added", "Vase", str(path), vectors, directions)  # AddModels makes no thumbnails
+    index.save(tmp_path / "again")
+    again = SketchIndex.load(tmp_path / "again")
+    assert {m: again.thumbnail(_hit(again, m, 5)) for m in before} == before
+    assert again.thumbnail(_hit(again, "Vase/added", 5)) is None
+
+
+def test_an_index_without_thumbnails_loads_and_has_none(built, tmp_path):
+    """An index saved before the build made thumbnails (no thumbnail files) loads as it did."""
+    index = SketchIndex.load(built)
+    index._thumbnails = ThumbnailStore()
+    index._thumbnails.extend(index.view_count)
+    index.save(tmp_path / "plain")
+    assert not (tmp_path / "plain" / DATA).exists()
+    plain = SketchIndex.load(tmp_path / "plain")
+    assert plain.thumbnail(_hit(plain, plain.models[0].model_id, 0)) is None
+
+
+def test_thumbnail_files_that_do_not_fit_the_index_are_refused(built, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(built, copy)
+    offsets = np.load(copy / OFFSETS)
+    store = ThumbnailStore.load(copy, len(offsets) - 1)
+    assert store.stored == len(offsets) - 1
+    with pytest.raises(ValueError, match="offsets do not fit"):
+        ThumbnailStore.load(copy, len(offsets) - 2)  # more thumbnail rows than the index has views
+    (copy / DATA).write_bytes((copy / DATA).read_bytes()[:-10])  # truncated
+    with pytest.raises(ValueError, match="offsets do not fit"):
+        ThumbnailStore.load(copy, len(offsets) - 1)
+    with pytest.raises(IndexIntegrityError):  # and the index, whose manifest has their checksums
+        SketchIndex.load(copy)
+
+
+def test_a_store_keeps_rows_with_and_without_thumbnails(tmp_path):
+    store = ThumbnailStore()
+    store.extend(2, [b"png-a", b"png-bb"])
+    store.extend(3)
+    store.extend(1, [b"png-c"])
+    assert len(store) == 6 and store.stored == 3
+    assert [store.get(r) for r in range(7)] == [b"png-a", b"png-bb", None, None, None, b"png-c", None]
+    with pytest.raises(ValueError, match="2 for 3 views"):
+        store.extend(3, [b"x", b"y"])
+    store.save(tmp_path)
+    loaded = ThumbnailStore.load(tmp_path, 8)  # the index gained two views since
+    assert [loaded.get(r) for r in range(8)] == [b"png-a", b"png-bb", None, None, None, b"png-c", None, None]
