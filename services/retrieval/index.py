@@ -256,8 +256,8 @@ class SketchIndex:
 
     def thumbnail(self, hit: Hit) -> bytes | None:
         """The build's thumbnail of the hit's view (PNG, services.core.thumbnails.SIDE), or None: a hit
-        at a view refinement drew or turned by a roll is not that view, and a model added after the
-        build has none."""
+        at a view refinement drew or turned by a roll is not that view, and a model added without
+        thumbnails (by another replica of a shared backend) has none."""
         with self._current():
             pos = self._by_id.get(hit.model_id)
             if hit.roll_deg or pos is None or not 0 <= hit.view_index < self._models[pos].views:

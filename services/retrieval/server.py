@@ -126,20 +126,24 @@ class RetrievalServicer(retrieval_pb2_grpc.RetrievalServicer):
             self.index.save(self.config.index_dir)
         return retrieval_pb2.AddModelsResponse(model_ids=added, total_models=self.index.model_count)
 
-    def _views_of(self, m, context) -> tuple[list[np.ndarray], np.ndarray]:
-        """The index's drawings of a new model (by the render service) and their view directions."""
+    def _views_of(self, m, context) -> tuple[list[np.ndarray], np.ndarray, list[bytes]]:
+        """The index's drawings of a new model (by the render service), their view directions and
+        thumbnails (framed from the same renders, as the index build frames them)."""
         cam = self.index.camera_params
         req = render_pb2.RenderViewsRequest(
             model=common_pb2.ModelRef(mesh=m.mesh),
             view_set=self.index.view_set,
-            skip_shaded=True,
             line_mode=self._line_mode(),
             width=int(cam.get("width", DEFAULT_SIZE)),
             height=int(cam.get("height", DEFAULT_SIZE)),
         )
         resp = self._render.RenderViews(req, timeout=downstream_timeout(context, self.config.downstream_timeout_s))
         drawings = [formats.load_image(v.line_drawing.data, name="line drawing") for v in resp.views]
-        return drawings, np.array([convert.vec3_from_proto(v.direction) for v in resp.views])
+        thumbs = []  # an index drawn at another size than the thumbnails' renders: its hits' are rendered
+        if all(d.shape[:2] == (thumbnails.SIDE * thumbnails.OVERSAMPLE,) * 2 for d in drawings):
+            shaded = [formats.load_image(v.shaded.data) for v in resp.views]
+            thumbs = [thumbnails.png(s, d) for s, d in zip(shaded, drawings, strict=True)]
+        return drawings, np.array([convert.vec3_from_proto(v.direction) for v in resp.views]), thumbs
 
     def GetIndexInfo(self, request, context):
         info = self.index.info()
@@ -173,20 +177,20 @@ def add_models_atomically(models, index: SketchIndex, store: ModelStore, limits,
         ready.append((m, fmt))
     encoded = []
     for m, fmt in ready:
-        drawings, directions = views_of(m)
+        drawings, directions, thumbs = views_of(m)
         if not drawings:
             raise FailedPrecondition(f"the render service drew no views of {m.category}/{m.name}")
-        encoded.append((m, fmt, np.stack([index.descriptor.compute(d) for d in drawings]), directions))
+        encoded.append((m, fmt, np.stack([index.descriptor.compute(d) for d in drawings]), directions, thumbs))
     written = []
     try:
-        for m, fmt, _, _ in encoded:
+        for m, fmt, *_ in encoded:
             written.append(store.add(m.category, m.name, m.mesh.data, fmt))
     except BaseException:
         for entry in written:
             entry.path.unlink(missing_ok=True)
         raise
-    for entry, (m, _, vectors, directions) in zip(written, encoded, strict=True):
-        index.add_encoded(entry.id, m.category, str(entry.path), vectors, directions)
+    for entry, (m, _, vectors, directions, thumbs) in zip(written, encoded, strict=True):
+        index.add_encoded(entry.id, m.category, str(entry.path), vectors, directions, thumbnails=thumbs)
         log.info("added %s (%d views)", entry.id, len(vectors))
     return [entry.id for entry in written]
 

@@ -1,10 +1,11 @@
-"""Each database view's hit thumbnail (services.core.thumbnails), by view row, as the build made them.
+"""Each database view's hit thumbnail (services.core.thumbnails), by view row, as the index build and
+AddModels made them from their renders.
 
 Two files in the index directory: thumbnails.bin (the PNGs one after another) and thumbnails.npy
 (rows + 1 byte offsets; row r's PNG is bin[offsets[r]:offsets[r + 1]], empty for a row without
 one). A loaded store reads the PNGs from a memory map, so a large database's thumbnails (about
-4 KB a view, 160 MB for 300 models on 142 views) cost no memory until asked for. Rows added after
-the build (AddModels) have no thumbnail: their hits are rendered, as before. A save writes both
+4 KB a view, 175 MB for 300 models on 142 views) cost no memory until asked for. Rows without one
+(models another replica added to a shared backend) have their hits rendered. A save writes both
 files anew, as the index writes its vectors anew (services.retrieval.persistence.save_whole).
 """
 
@@ -24,7 +25,7 @@ class ThumbnailStore:
     def __init__(self):
         self._offsets = np.zeros(1, dtype=np.int64)  # rows + 1
         self._map: mmap.mmap | bytes = b""
-        self._new: list[bytes] = []  # PNGs added since the map (the build's), in row order
+        self._new: list[bytes] = []  # PNGs added since the map was made, in row order
 
     def __len__(self) -> int:
         """Rows known (with or without a thumbnail)."""

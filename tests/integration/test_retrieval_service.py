@@ -21,8 +21,9 @@ from services.render.pyrender_renderer import PyrenderRenderer
 from services.render.server import RenderService
 from services.render.server import load_config as render_config
 from services.retrieval.config import RetrievalConfig
-from services.retrieval.index import SearchOptions
+from services.retrieval.index import SearchOptions, SketchIndex
 from services.retrieval.persistence import IndexIntegrityError
+from services.retrieval.records import Hit
 from services.retrieval.server import RetrievalService, load_config
 from tests.tokens import token_for
 
@@ -104,6 +105,10 @@ def test_category_filter_and_hit_fields(stub, models_dir):
     renderer.close()
     resp = stub.Search(retrieval_pb2.SearchRequest(sketch=_png(sketch), k=3, category="Vase"), timeout=30)
     assert [h.category for h in resp.hits] == ["Vase"] * 3
+    assert not any(h.thumbnail.data for h in resp.hits)  # only when asked for
+    asked = stub.Search(retrieval_pb2.SearchRequest(sketch=_png(sketch), k=10, with_thumbnails=True), timeout=30)
+    shown = [h for h in asked.hits if h.thumbnail.data]  # refinement moves at most 4 hits off their database view
+    assert len(shown) >= 6 and all(formats.load_image(h.thumbnail.data).shape[:2] == (128, 128) for h in shown)
     scores = [h.score for h in resp.hits]
     assert scores == sorted(scores, reverse=True)
     h = resp.hits[0]
@@ -292,6 +297,17 @@ def test_add_models_to_a_live_index(built, descriptor, request, psb_dir, tmp_pat
             retrieval_pb2.GetIndexInfoRequest(), timeout=5
         )
         assert info.models == 21 and "Teddy" in info.categories and info.descriptor == descriptor
+    grown, before = SketchIndex.load(live), SketchIndex.load(index_dir)
+    for model_id in ("Teddy/bear", before.models[0].model_id):  # the new model's views, and the build's
+        pos = [m.model_id for m in grown.models].index(model_id)
+        rows = grown.views[grown.views["model"] == pos]
+        hits = [
+            Hit(model_id, model_id.split("/")[0], 0.0, v, tuple(map(float, r["direction"]))) for v, r in enumerate(rows)
+        ]
+        pngs = [grown.thumbnail(h) for h in hits]
+        assert all(pngs) and formats.load_image(pngs[0]).shape[:2] == (128, 128)
+        if model_id in {m.model_id for m in before.models}:
+            assert pngs == [before.thumbnail(h) for h in hits]
 
 
 def test_add_models_with_render_down_is_unavailable(index_dir, tmp_path, channel_to):

@@ -79,7 +79,7 @@ def test_thumbnails_survive_adding_a_model_and_saving_again(built, psb_dir, tmp_
     path = min((psb_dir / "Vase").glob("*.off"), key=lambda p: int(p.stem))
     vectors = np.eye(len(index.views[index.views["model"] == 0]), index.backend.dim, dtype=np.float32)
     directions = index.views[index.views["model"] == 0]["direction"]
-    index.add_encoded("Vase/added", "Vase", str(path), vectors, directions)  # AddModels makes no thumbnails
+    index.add_encoded("Vase/added", "Vase", str(path), vectors, directions)  # with none (as another replica adds)
     index.save(tmp_path / "again")
     again = SketchIndex.load(tmp_path / "again")
     assert {m: again.thumbnail(_hit(again, m, 5)) for m in before} == before
