@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from cloudsketch.v1 import common_pb2 as cloudsketch_dot_v1_dot_common__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1a\x63loudsketch/v1/align.proto\x12\x0e\x63loudsketch.v1\x1a\x1b\x63loudsketch/v1/common.proto\"\x9c\x01\n\x0f\x41lignParameters\x12\x16\n\x0e\x63ontrol_points\x18\x01 \x01(\r\x12\x16\n\x0emax_iterations\x18\x02 \x01(\r\x12#\n\x1bmax_correspondence_distance\x18\x03 \x01(\x01\x12\x0e\n\x06method\x18\x04 \x01(\t\x12\x16\n\x0e\x65stimate_scale\x18\x05 \x01(\x08\x12\x0c\n\x04seed\x18\x06 \x01(\x04\"\xa8\x01\n\x12ViewCorrespondence\x12\x34\n\x16matched_view_direction\x18\x01 \x01(\x0b\x32\x14.cloudsketch.v1.Vec3\x12-\n\rsketch_camera\x18\x02 \x01(\x0b\x32\x16.cloudsketch.v1.Camera\x12-\n\x0fmatched_view_up\x18\x03 \x01(\x0b\x32\x14.cloudsketch.v1.Vec3\"\xa8\x02\n\x0c\x41lignRequest\x12)\n\x05\x63loud\x18\x01 \x01(\x0b\x32\x1a.cloudsketch.v1.PointCloud\x12\x17\n\x0fnormalize_cloud\x18\x02 \x01(\x08\x12\'\n\x05model\x18\x03 \x01(\x0b\x32\x18.cloudsketch.v1.ModelRef\x12/\n\x0cinitial_pose\x18\x04 \x01(\x0b\x32\x17.cloudsketch.v1.Matrix4H\x00\x12\x37\n\tfrom_view\x18\x05 \x01(\x0b\x32\".cloudsketch.v1.ViewCorrespondenceH\x00\x12/\n\x06params\x18\x06 \x01(\x0b\x32\x1f.cloudsketch.v1.AlignParametersB\x10\n\x0einitialisation\"\xc3\x01\n\rAlignResponse\x12%\n\x04pose\x18\x01 \x01(\x0b\x32\x17.cloudsketch.v1.Matrix4\x12\x0f\n\x07\x66itness\x18\x02 \x01(\x01\x12\x13\n\x0binlier_rmse\x18\x03 \x01(\x01\x12\x12\n\niterations\x18\x04 \x01(\r\x12\x0f\n\x07seconds\x18\x05 \x01(\x01\x12-\n\x0cinitial_pose\x18\x06 \x01(\x0b\x32\x17.cloudsketch.v1.Matrix4\x12\x11\n\tfit_error\x18\x07 \x01(\x01\x32M\n\x05\x41lign\x12\x44\n\x05\x41lign\x12\x1c.cloudsketch.v1.AlignRequest\x1a\x1d.cloudsketch.v1.AlignResponseb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1a\x63loudsketch/v1/align.proto\x12\x0e\x63loudsketch.v1\x1a\x1b\x63loudsketch/v1/common.proto\"\xb7\x01\n\x0f\x41lignParameters\x12\x16\n\x0e\x63ontrol_points\x18\x01 \x01(\r\x12\x16\n\x0emax_iterations\x18\x02 \x01(\r\x12#\n\x1bmax_correspondence_distance\x18\x03 \x01(\x01\x12\x0e\n\x06method\x18\x04 \x01(\t\x12\x16\n\x0e\x65stimate_scale\x18\x05 \x01(\x08\x12\x0c\n\x04seed\x18\x06 \x01(\x04\x12\x19\n\x11\x66it_error_samples\x18\x07 \x01(\r\"\xa8\x01\n\x12ViewCorrespondence\x12\x34\n\x16matched_view_direction\x18\x01 \x01(\x0b\x32\x14.cloudsketch.v1.Vec3\x12-\n\rsketch_camera\x18\x02 \x01(\x0b\x32\x16.cloudsketch.v1.Camera\x12-\n\x0fmatched_view_up\x18\x03 \x01(\x0b\x32\x14.cloudsketch.v1.Vec3\"\xa8\x02\n\x0c\x41lignRequest\x12)\n\x05\x63loud\x18\x01 \x01(\x0b\x32\x1a.cloudsketch.v1.PointCloud\x12\x17\n\x0fnormalize_cloud\x18\x02 \x01(\x08\x12\'\n\x05model\x18\x03 \x01(\x0b\x32\x18.cloudsketch.v1.ModelRef\x12/\n\x0cinitial_pose\x18\x04 \x01(\x0b\x32\x17.cloudsketch.v1.Matrix4H\x00\x12\x37\n\tfrom_view\x18\x05 \x01(\x0b\x32\".cloudsketch.v1.ViewCorrespondenceH\x00\x12/\n\x06params\x18\x06 \x01(\x0b\x32\x1f.cloudsketch.v1.AlignParametersB\x10\n\x0einitialisation\"\xc3\x01\n\rAlignResponse\x12%\n\x04pose\x18\x01 \x01(\x0b\x32\x17.cloudsketch.v1.Matrix4\x12\x0f\n\x07\x66itness\x18\x02 \x01(\x01\x12\x13\n\x0binlier_rmse\x18\x03 \x01(\x01\x12\x12\n\niterations\x18\x04 \x01(\r\x12\x0f\n\x07seconds\x18\x05 \x01(\x01\x12-\n\x0cinitial_pose\x18\x06 \x01(\x0b\x32\x17.cloudsketch.v1.Matrix4\x12\x11\n\tfit_error\x18\x07 \x01(\x01\x32M\n\x05\x41lign\x12\x44\n\x05\x41lign\x12\x1c.cloudsketch.v1.AlignRequest\x1a\x1d.cloudsketch.v1.AlignResponseb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -33,13 +33,13 @@ _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'cloudsketch.v1.align_pb2', 
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_ALIGNPARAMETERS']._serialized_start=76
-  _globals['_ALIGNPARAMETERS']._serialized_end=232
-  _globals['_VIEWCORRESPONDENCE']._serialized_start=235
-  _globals['_VIEWCORRESPONDENCE']._serialized_end=403
-  _globals['_ALIGNREQUEST']._serialized_start=406
-  _globals['_ALIGNREQUEST']._serialized_end=702
-  _globals['_ALIGNRESPONSE']._serialized_start=705
-  _globals['_ALIGNRESPONSE']._serialized_end=900
-  _globals['_ALIGN']._serialized_start=902
-  _globals['_ALIGN']._serialized_end=979
+  _globals['_ALIGNPARAMETERS']._serialized_end=259
+  _globals['_VIEWCORRESPONDENCE']._serialized_start=262
+  _globals['_VIEWCORRESPONDENCE']._serialized_end=430
+  _globals['_ALIGNREQUEST']._serialized_start=433
+  _globals['_ALIGNREQUEST']._serialized_end=729
+  _globals['_ALIGNRESPONSE']._serialized_start=732
+  _globals['_ALIGNRESPONSE']._serialized_end=927
+  _globals['_ALIGN']._serialized_start=929
+  _globals['_ALIGN']._serialized_end=1006
 # @@protoc_insertion_point(module_scope)

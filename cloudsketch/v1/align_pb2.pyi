@@ -7,20 +7,22 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 DESCRIPTOR: _descriptor.FileDescriptor
 
 class AlignParameters(_message.Message):
-    __slots__ = ("control_points", "max_iterations", "max_correspondence_distance", "method", "estimate_scale", "seed")
+    __slots__ = ("control_points", "max_iterations", "max_correspondence_distance", "method", "estimate_scale", "seed", "fit_error_samples")
     CONTROL_POINTS_FIELD_NUMBER: _ClassVar[int]
     MAX_ITERATIONS_FIELD_NUMBER: _ClassVar[int]
     MAX_CORRESPONDENCE_DISTANCE_FIELD_NUMBER: _ClassVar[int]
     METHOD_FIELD_NUMBER: _ClassVar[int]
     ESTIMATE_SCALE_FIELD_NUMBER: _ClassVar[int]
     SEED_FIELD_NUMBER: _ClassVar[int]
+    FIT_ERROR_SAMPLES_FIELD_NUMBER: _ClassVar[int]
     control_points: int
     max_iterations: int
     max_correspondence_distance: float
     method: str
     estimate_scale: bool
     seed: int
-    def __init__(self, control_points: _Optional[int] = ..., max_iterations: _Optional[int] = ..., max_correspondence_distance: _Optional[float] = ..., method: _Optional[str] = ..., estimate_scale: _Optional[bool] = ..., seed: _Optional[int] = ...) -> None: ...
+    fit_error_samples: int
+    def __init__(self, control_points: _Optional[int] = ..., max_iterations: _Optional[int] = ..., max_correspondence_distance: _Optional[float] = ..., method: _Optional[str] = ..., estimate_scale: _Optional[bool] = ..., seed: _Optional[int] = ..., fit_error_samples: _Optional[int] = ...) -> None: ...
 
 class ViewCorrespondence(_message.Message):
     __slots__ = ("matched_view_direction", "sketch_camera", "matched_view_up")

@@ -58,6 +58,7 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
         self.config, self.aligner, self.store = config, aligner, store
         metrics = metrics or ServiceMetrics()
         self._sampled: Lru[tuple[np.ndarray, np.ndarray, cKDTree]] = Lru(SAMPLED_KEPT)
+        self._measured: Lru[tuple[np.ndarray, cKDTree]] = Lru(SAMPLED_KEPT)  # fit error subsets
         self.icp_seconds = metrics.histogram("cloudsketch_icp_seconds", "Time of ICP in an Align call (every start)")
 
     def _samples(self, mesh, seed: int) -> tuple[np.ndarray, np.ndarray, cKDTree]:
@@ -69,6 +70,20 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
             return points, normals, cKDTree(points)
 
         return self._sampled.get((digest(mesh.vertices, mesh.faces), self.config.model_samples, seed), make)
+
+    def _fit_error_samples(self, mesh, seed: int, n: int) -> tuple[np.ndarray, cKDTree]:
+        """The samples the fit error measures and their KD-tree: all the ICP's (n = 0, or at least as
+        many as there are), or n of them spread evenly through them (the samples are drawn at random
+        over the surface, so any even stride through them is a spread)."""
+        points, _, tree = self._samples(mesh, seed)
+        if n == 0 or n >= len(points):
+            return points, tree
+
+        def make():
+            subset = points[np.linspace(0, len(points) - 1, n).astype(int)]
+            return subset, cKDTree(subset)
+
+        return self._measured.get((digest(mesh.vertices, mesh.faces), self.config.model_samples, seed, n), make)
 
     def _initial_poses(self, request) -> list[np.ndarray]:
         """ICP's starts: the pose given, or the candidates a retrieval hit's view implies."""
@@ -101,6 +116,7 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
         starts = self._initial_poses(request)
         params.checkpoint()
         points, normals, tree = self._samples(mesh, params.seed)
+        measured, measured_tree = self._fit_error_samples(mesh, params.seed, request.params.fit_error_samples)
         # Normals ride along so an estimation that needs them need not estimate them.
         with self.icp_seconds.time():
             result, best = align_best_of(self.aligner, np.hstack([points, normals]), cloud, starts, params)
@@ -113,7 +129,7 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
             iterations=result.iterations,
             seconds=time.perf_counter() - start,
             initial_pose=convert.matrix_to_proto(init),
-            fit_error=fit_error(points, result.pose, cloud, checkpoint=params.checkpoint, model_tree=tree),
+            fit_error=fit_error(measured, result.pose, cloud, checkpoint=params.checkpoint, model_tree=measured_tree),
         )
 
 

@@ -38,6 +38,8 @@ class SessionConfig(ServiceConfig):
     # re-ranking. rerank_control_points = 0: full fits, kept for ChooseModel.
     rerank_control_points: int = 500
     rerank_iterations: int = 30
+    # ... and their fit errors measured on this many of the model's surface samples (0: all, 10,000)
+    rerank_fit_samples: int = 2500
 
     def __post_init__(self):
         super().__post_init__()
@@ -46,5 +48,7 @@ class SessionConfig(ServiceConfig):
             raise ValueError(f"session.rerank_top must be >= 0, got {self.rerank_top}")
         if not 0 <= self.rerank_control_points <= 1_000_000 or self.rerank_control_points in (1, 2):
             raise ValueError(f"session.rerank_control_points must be 0 or 3-1000000, got {self.rerank_control_points}")
+        if not 0 <= self.rerank_fit_samples <= 1_000_000:
+            raise ValueError(f"session.rerank_fit_samples must be in 0-1000000, got {self.rerank_fit_samples}")
         if not 1 <= self.rerank_iterations <= 10000:
             raise ValueError(f"session.rerank_iterations must be in 1-10000, got {self.rerank_iterations}")

@@ -292,6 +292,7 @@ class SessionServicer(session_pb2_grpc.SessionServicer):
         if quick:
             params.control_points = self.config.rerank_control_points
             params.max_iterations = self.config.rerank_iterations
+            params.fit_error_samples = self.config.rerank_fit_samples
         return align_pb2.AlignRequest(
             cloud=common_pb2.PointCloud(data=cloud, format="f32"),
             model=common_pb2.ModelRef(model_id=hit["model_id"]),

@@ -59,6 +59,28 @@ def test_recovers_a_rigid_motion(align_address, channel_to, psb_dir):
     assert resp.fitness > 0.9 and resp.inlier_rmse < 0.03 and resp.iterations >= 1
 
 
+def test_fit_error_on_fewer_samples_estimates_the_full_one_and_leaves_the_fit_alone(align_address, channel_to, psb_dir):
+    """fit_error_samples measures the fit error on an even share of the model's samples (the session's
+    re-ranking): the same ICP, a fit error close to the full one; 0 or more than there are: all."""
+    stub = _stub(channel_to, align_address)
+    for model_id, other in (("Chair/101", "Cup/21"), ("Vase/361", "Chair/101")):
+        mesh, _ = ModelStore(psb_dir).load(model_id)
+        cloud = sample_surface(mesh, 2000, seed=5)[0] + np.random.default_rng(5).normal(0, 0.01, (2000, 3))
+        answers = {
+            (target, n): stub.Align(
+                _cloud_request(cloud, target, params=align_pb2.AlignParameters(fit_error_samples=n)), timeout=60
+            )
+            for target in (model_id, other)
+            for n in (0, 2500, 1_000_000)
+        }
+        for target in (model_id, other):
+            full, quick, beyond = (answers[target, n] for n in (0, 2500, 1_000_000))
+            assert convert.matrix_from_proto(quick.pose).tolist() == convert.matrix_from_proto(full.pose).tolist()
+            assert beyond.fit_error == full.fit_error
+            assert abs(quick.fit_error - full.fit_error) < 0.1 * full.fit_error, (quick.fit_error, full.fit_error)
+        assert answers[model_id, 2500].fit_error < answers[other, 2500].fit_error  # the right model still fits best
+
+
 def test_status_codes(align_address, channel_to):
     stub = _stub(channel_to, align_address)
     good = np.random.default_rng(0).normal(size=(100, 3))

@@ -385,6 +385,8 @@ def test_reranking_off_keeps_the_sketch_order_and_rigid_icp(models_dir, index_di
         ("rerank_control_points", 2),
         ("rerank_control_points", -5),
         ("rerank_iterations", 0),
+        ("rerank_fit_samples", -1),
+        ("rerank_fit_samples", 2_000_000),
     ],
 )
 def test_bad_rerank_settings_fail_at_start(field, value):
