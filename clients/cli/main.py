@@ -42,6 +42,8 @@ def _index_build(args) -> int:
         if args.shard is not None:  # one shard's drawings and descriptor inputs; `index merge` indexes them
             if args.sketches is not None:
                 sys.exit("index build: --sketches calibrates a whole index: pass it to `index merge`")
+            if args.fit_models is not None:
+                sys.exit("index build: a shard is not fitted: pass --fit-models to `index merge`")
             plan = BuildPlan.of(args.models, args.descriptor, args.view_set, args.vocab_size, args.config)
             shard = build_shard(
                 plan,
@@ -75,6 +77,7 @@ def _index_build(args) -> int:
             progress=not (args.quiet or args.json),
             render_servers=servers,
             send_meshes=args.send_meshes,
+            fit_models=args.fit_models,
         )
     except ValueError as exc:  # RenderServiceError too
         sys.exit(f"index build: {exc}")
@@ -88,10 +91,18 @@ def _index_merge(args) -> int:
     try:
         if args.wait:
             wait_for_shards(args.shards, args.wait)
-        built = merge_shards(args.shards, args.out, backend=args.backend, config_path=args.config)
+        built = merge_shards(
+            args.shards, args.out, backend=args.backend, config_path=args.config, fit_models=args.fit_models
+        )
     except ValueError as exc:
         sys.exit(f"index merge: {exc}")
     return _built(args, built, start)
+
+
+FIT_MODELS_HELP = (
+    "fit the descriptor on at most N models spread over the listing, encode every one "
+    "(default from config: [retrieval] fit_models)"
+)
 
 
 def _rounded(stages: dict) -> dict:
@@ -203,6 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--backend", default=None, help="index backend plugin (default from config)")
     b.add_argument("--view-set", default=None, help="opensse-102, polar-142 or fibonacci-N (default from config)")
     b.add_argument("--vocab-size", type=int, default=None)
+    b.add_argument("--fit-models", type=int, default=None, help=FIT_MODELS_HELP)
     b.add_argument("--workers", type=int, default=None, help="render processes (default: all cores)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.add_argument("--json", action="store_true", help="print the index's summary (and calibration) as JSON")
@@ -239,6 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--out", type=Path, required=True, help="index directory to write")
     m.add_argument("--backend", default=None, help="index backend plugin (default from config)")
     m.add_argument("--wait", type=float, default=0.0, help="seconds to wait for every shard to be written")
+    m.add_argument("--fit-models", type=int, default=None, help=FIT_MODELS_HELP)
     m.add_argument("--quiet", action="store_true")
     m.add_argument("--json", action="store_true", help="print the index's summary as JSON")
     m.add_argument("--sketches", type=Path, default=None, help="calibrate the new index with these sketches")

@@ -1,6 +1,7 @@
-# Waits until every shard of index-shards-job.yaml is written, fits the descriptor on all of them
-# (galif-bof's vocabulary, the network of galif-cnn), encodes every model into the backend and
-# writes /data/index/current (retrieval's init container waits for its manifest).
+# Waits until every shard of index-shards-job.yaml is written, fits the descriptor on at most
+# [retrieval] fit_models (500) of their models (galif-bof's vocabulary, the network of galif-cnn),
+# encodes every model into the backend, read one at a time, and writes /data/index/current
+# (retrieval's init container waits for its manifest).
 apiVersion: batch/v1
 kind: Job
 metadata:
@@ -34,7 +35,7 @@ spec:
             # faiss-flat keeps the vectors in the index volume; milvus in a Milvus server (deploy/README.md)
             - {name: CLOUDSKETCH_RETRIEVAL_BACKEND, value: faiss-flat}
             - {name: CLOUDSKETCH_MILVUS_URI, value: "http://milvus:19530"}
-          resources:  # holds every model's descriptor inputs (about 9 MB a model with galif-cnn) and trains on all cores
+          resources:  # holds the fit's models' descriptor inputs (about 9 MB a model with galif-cnn) and trains on all cores
             requests: {cpu: "2", memory: 8Gi}
             limits: {cpu: "4", memory: 16Gi}
           securityContext:

@@ -3,7 +3,8 @@
 build_index renders a model store (<Category>/<model>.<ext>) in parallel worker processes: each owns
 a GL context (a renderer) and a copy of the unfitted descriptor, and turns one model into its views'
 descriptor inputs (compact local features for a LocalFeatureDescriptor, else the line drawings).
-The main process fits the descriptor once over all of them and writes the index directory.
+The main process fits the descriptor once over them (at most fit_models of them: fit_sample), encodes
+each and writes the index directory.
 index_from_drawings does the same in memory for drawings already made; render_drawings draws the
 views alone, for callers that describe them more than one way (bench.variants).
 """
@@ -30,6 +31,7 @@ from services.core.views import view_set as make_view_set
 
 from .backend import IndexBackend, make_backend
 from .descriptor import Descriptor, LocalFeatureDescriptor, descriptor_class
+from .fit_sample import check_fit_models, fit_sample
 from .index import SketchIndex
 from .records import ModelDrawings
 from .render_pool import RenderPool
@@ -77,16 +79,37 @@ def fit_and_index(
     descriptor: Descriptor,
     backend: IndexBackend,
     models: Sequence[ModelDrawings],
-    inputs: Sequence[Sequence],
+    inputs: Sequence[Sequence] | Callable[[Sequence[int]], Iterable[Sequence]],
     view_set_name: str,
     camera_params: dict | None = None,
     timings: dict | None = None,
+    fit_models: int | None = None,
 ) -> SketchIndex:
-    """Fit the descriptor on every model's descriptor_input()s (one list per model), then index them.
+    """Fit the descriptor on the descriptor_input()s (one list per model) of fit_sample(len(models),
+    fit_models), then encode and index every model in order, one at a time. inputs: each model's,
+    or a function yielding those of the models at the positions it is given, in that order (the
+    shard merge reads them from disk: only the fit's sample is held at once).
     timings: receives the seconds of "fit" and "encode"."""
     if not models:
         raise ValueError("index build: no models")
+    inputs_of = inputs if callable(inputs) else lambda positions: (inputs[p] for p in positions)
+    sample = fit_sample(len(models), fit_models)
     index = SketchIndex.create(descriptor, backend, view_set_name, camera_params)
+    start = time.perf_counter()
+    _fit(descriptor, [models[p] for p in sample], list(inputs_of(sample)))  # the sample freed after it
+    fitted = time.perf_counter()
+    if isinstance(descriptor, LocalFeatureDescriptor):
+        encode = descriptor.encode_many
+    else:
+        encode = lambda drawings: np.stack([descriptor.compute(d) for d in drawings])  # noqa: E731
+    for m, data in zip(models, inputs_of(range(len(models))), strict=True):
+        index.add_encoded(m.model_id, m.category, m.source, encode(data), m.directions, m.faces)
+    if timings is not None:
+        timings.update(fit=fitted - start, encode=time.perf_counter() - fitted)
+    return index
+
+
+def _fit(descriptor: Descriptor, models: Sequence[ModelDrawings], inputs: Sequence[Sequence]) -> None:
     flat = [x for per_model in inputs for x in per_model]
     # A descriptor that learns from the database's labels gets each drawing's category and model.
     labels = (
@@ -97,19 +120,10 @@ def fit_and_index(
         if descriptor.uses_labels
         else {}
     )
-    start = time.perf_counter()
     if isinstance(descriptor, LocalFeatureDescriptor):
         descriptor.fit_from_features(flat, **labels)
-        encode = descriptor.encode_many
     else:
         descriptor.fit(flat, **labels)
-        encode = lambda drawings: np.stack([descriptor.compute(d) for d in drawings])  # noqa: E731
-    fitted = time.perf_counter()
-    for m, data in zip(models, inputs, strict=True):
-        index.add_encoded(m.model_id, m.category, m.source, encode(data), m.directions, m.faces)
-    if timings is not None:
-        timings.update(fit=fitted - start, encode=time.perf_counter() - fitted)
-    return index
 
 
 def index_from_drawings(
@@ -174,15 +188,17 @@ class BuildPlan:
         return _each_model(entries, self.drawing, _describe_of, self.spec, workers, progress, "render+features", sink)
 
     def index(
-        self, entries: Sequence[ModelEntry], described: Sequence[ModelViews], backend: str | None, timings=None
+        self, entries: Sequence[ModelEntry], inputs, backend: str | None, timings=None, fit_models=None
     ) -> SketchIndex:
-        """The descriptor fitted on the described models, and every one of them encoded into `backend`
-        (None: the configured one); timings: as fit_and_index's."""
+        """The descriptor fitted on a sample of the models (fit_models, None: the configured cap) and
+        every one of them encoded into `backend` (None: the configured one); inputs, timings: as
+        fit_and_index's."""
         desc = self.spec.make()
         backend_obj = make_backend(backend or self.config.backend, desc.dim, self.config)
         metas = [ModelDrawings(e.id, e.category, str(e.path), (), self.drawing.directions) for e in entries]
-        inputs = [m.inputs for m in described]
-        return fit_and_index(desc, backend_obj, metas, inputs, self.view_set, self.drawing.camera_params, timings)
+        cap = self.config.fit_models if fit_models is None else fit_models
+        camera = self.drawing.camera_params
+        return fit_and_index(desc, backend_obj, metas, inputs, self.view_set, camera, timings, cap)
 
 
 def stage_seconds(described: Sequence[ModelViews], timings: dict | None = None) -> dict:
@@ -206,19 +222,22 @@ def build_index(
     progress: bool = True,
     render_servers: Sequence[str] = (),
     send_meshes: bool = False,
+    fit_models: int | None = None,
 ) -> BuildReport:
     """Render, describe and index every model of the model store `models`, and write the index to
-    `out`. None: the retrieval service's configured descriptor, backend, view set, vocabulary size;
-    the render service's renderer; all cores. render_servers: render services (HOST:PORT or a DNS
-    name) draw and describe instead of local processes (RenderPool; send_meshes: with the models'
-    bytes, else by id from their own model store). progress: a progress bar."""
+    `out`. None: the retrieval service's configured descriptor, backend, view set, vocabulary size,
+    fit_models (the cap on the fit's sample, fit_sample); the render service's renderer; all cores.
+    render_servers: render services (HOST:PORT or a DNS name) draw and describe instead of local
+    processes (RenderPool; send_meshes: with the models' bytes, else by id from their own model
+    store). progress: a progress bar."""
+    check_fit_models(fit_models)  # before any drawing
     plan = BuildPlan.of(models, descriptor, view_set, vocab_size, config_path)
     start = time.perf_counter()
     described = plan.describe(None, workers, render_servers, send_meshes, progress)
     rendered = time.perf_counter() - start
     start = time.perf_counter()
     timings: dict = {}
-    index = plan.index(plan.entries, described, backend, timings)
+    index = plan.index(plan.entries, [m.inputs for m in described], backend, timings, fit_models)
     trained = time.perf_counter() - start
     index.save(out)
     n_views = len(plan.drawing.directions)

@@ -8,6 +8,7 @@ from services.core.defaults import LINE_MODE, METRICS_PORTS, PORTS, VIEW_SET, lo
 
 from .backend_config import FaissConfig, MilvusConfig
 from .class_pooling import ClassPooling
+from .fit_sample import check_fit_models
 from .query_turns import QueryTurns
 from .view_refinement import ViewRefinement
 
@@ -28,6 +29,11 @@ class RetrievalConfig(ServiceConfig):
     view_set: str = VIEW_SET
     line_mode: str = LINE_MODE
     vocab_size: int = 1000
+    # The index build fits the descriptor on at most this many models, spread over the listing
+    # (services.retrieval.fit_sample), and only encodes the rest: the fit holds its models'
+    # inputs in memory (about 9 MB a model with galif-cnn on polar-142). Above the 300 PSB meshes,
+    # so their indexes are fitted on every model.
+    fit_models: int = 500
     # Class pooling (services.retrieval.class_pooling): each model's score blended with its
     # category's `class_pooling_top` best; 0 ranks models by their own scores alone.
     class_pooling: float = 0.7
@@ -61,6 +67,7 @@ class RetrievalConfig(ServiceConfig):
         self.pooling  # noqa: B018 - ClassPooling refuses a bad class_pooling setting at load time
         self.turns  # noqa: B018 - and QueryTurns bad query turns
         self.refinement  # noqa: B018 - and ViewRefinement bad refine_* settings
+        check_fit_models(self.fit_models)
 
     @property
     def pooling(self) -> ClassPooling:

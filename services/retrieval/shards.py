@@ -1,24 +1,29 @@
 """A large index build in shards: each shard draws and describes its share of the models and
-writes it to a shard directory; the merge fits the descriptor on all of them and writes the index
-(into any backend). `cloudsketch index build --shard I/N --out SHARDS`, then `cloudsketch index
-merge --shards SHARDS --out INDEX`; deploy/k8s/index-sharded runs them as an indexed Job.
+writes it to a shard directory; the merge fits the descriptor on them (at most fit_models of them:
+fit_sample) and writes the index (into any backend). `cloudsketch index build --shard I/N --out
+SHARDS`, then `cloudsketch index merge --shards SHARDS --out INDEX`; deploy/k8s/index-sharded runs
+them as an indexed Job.
 
 Shard I of N takes models I, I + N, I + 2N, ... of the store's listing (each shard a mix of the
 categories); the merge puts them back in the listing's order, so the fit sees what one build
-would: the same index. A shard is two files, written whole then renamed (a retried pod overwrites
-its own): shard-I-of-N.json (what was drawn how, and its models) and shard-I-of-N.pb (one
-length-prefixed DescribedModel message per model).
+would: the same index. The merge reads the shard files one model's message at a time: it holds the
+fit's sample and one model more, not the whole database. A shard is two files, written whole then
+renamed (a retried pod overwrites its own): shard-I-of-N.json (what was drawn how, and its models)
+and shard-I-of-N.pb (one length-prefixed DescribedModel message per model).
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import struct
 import time
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -26,6 +31,7 @@ from cloudsketch.v1 import render_pb2
 from services.core.model_store import ModelEntry
 
 from .build import BuildPlan, BuildReport, ModelViews, stage_seconds
+from .fit_sample import check_fit_models
 from .view_inputs import DescriptorSpec, model_from_proto, model_to_proto
 
 FORMAT = 1
@@ -129,20 +135,48 @@ def _write_atomic(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def _read_models(path: Path, header: dict) -> list[ModelViews]:
-    data, views, out, at = path.read_bytes(), len(header["directions"]), [], 0
-    while at < len(data):
-        if at + _LENGTH.size > len(data):
-            raise ValueError(f"{path}: truncated")
-        (size,) = _LENGTH.unpack_from(data, at)
-        at += _LENGTH.size
-        if at + size > len(data):
-            raise ValueError(f"{path}: truncated")
-        out.append(model_from_proto(render_pb2.DescribedModel.FromString(data[at : at + size]), views))
-        at += size
-    if len(out) != len(header["models"]):
-        raise ValueError(f"{path}: {len(out)} models, its header lists {len(header['models'])}")
-    return out
+def _record_spans(path: Path) -> list[tuple[int, int]]:
+    """(offset, size) of each length-prefixed message of a .pb shard, found by their prefixes alone."""
+    spans, end, at = [], path.stat().st_size, 0
+    with open(path, "rb") as pb:
+        while at < end:
+            prefix = pb.read(_LENGTH.size)
+            at += _LENGTH.size
+            if len(prefix) < _LENGTH.size or at + _LENGTH.unpack(prefix)[0] > end:
+                raise ValueError(f"{path}: truncated")
+            (size,) = _LENGTH.unpack(prefix)
+            spans.append((at, size))
+            at += size
+            pb.seek(at)
+    return spans
+
+
+class _ShardRecords:
+    """The models' descriptor inputs read from the shard files one message at a time, by listing
+    position; keeps each model's draw and describe seconds (stage_seconds)."""
+
+    def __init__(self, rows: list[tuple[dict, Path, tuple[int, int]]], views: int):
+        self.rows, self.views = rows, views  # per position: header entry, .pb file, its message's span
+        self.seconds: dict[int, ModelViews] = {}
+
+    def __call__(self, positions: Iterable[int]) -> Iterator[list]:
+        with contextlib.ExitStack() as stack:
+            files: dict[Path, BinaryIO] = {}  # one open file per shard
+            for p in positions:
+                path = self.rows[p][1]
+                if path not in files:
+                    files[path] = stack.enter_context(open(path, "rb"))
+                yield self._read(files[path], p)  # nothing of it kept here while the next is read
+
+    def _read(self, pb: BinaryIO, position: int) -> list:
+        model, path, (offset, size) = self.rows[position]
+        pb.seek(offset)
+        msg = render_pb2.DescribedModel.FromString(pb.read(size))
+        if msg.name != model["id"]:
+            raise ValueError(f"{path}: message {msg.name!r} where its header lists {model['id']!r}")
+        views = model_from_proto(msg, self.views)
+        self.seconds[position] = ModelViews([], views.draw_s, views.describe_s)
+        return views.inputs
 
 
 def missing_shards(shards: Path) -> tuple[int, list[int]]:
@@ -169,9 +203,13 @@ def wait_for_shards(shards: Path, wait_s: float, poll_s: float = 5.0) -> None:
         time.sleep(poll_s)
 
 
-def merge_shards(shards: Path, out: Path, backend: str | None = None, config_path=None) -> BuildReport:
-    """Fit the descriptor on every shard's models, encode them all into `backend` (None: the
-    retrieval service's), write the index to `out`."""
+def merge_shards(
+    shards: Path, out: Path, backend: str | None = None, config_path=None, fit_models: int | None = None
+) -> BuildReport:
+    """Fit the descriptor on the shards' models (at most fit_models, None: the retrieval service's
+    cap; fit_sample), encode every one into `backend` (None: the retrieval service's), reading
+    them from the shard files one at a time, and write the index to `out`."""
+    check_fit_models(fit_models)
     n, missing = missing_shards(shards)
     if not n or missing:
         raise ValueError(
@@ -183,28 +221,27 @@ def merge_shards(shards: Path, out: Path, backend: str | None = None, config_pat
         differ = [h["shard"][0] for h in headers if h[key] != first[key]]
         if differ:
             raise ValueError(f"{shards}: shards {differ} differ from shard 0 in {key} (not one build's shards)")
-    rows = sorted(
-        (
-            (m, views)
-            for h in headers
-            for m, views in zip(
-                h["models"], _read_models(Path(shards) / f"{_stem(h['shard'][0], n)}.pb", h), strict=True
-            )
-        ),
-        key=lambda row: row[0]["position"],
-    )
-    if [m["position"] for m, _ in rows] != list(range(first["listing"]["models"])):
+    rows = []
+    for h in headers:
+        path = Path(shards) / f"{_stem(h['shard'][0], n)}.pb"
+        spans = _record_spans(path)
+        if len(spans) != len(h["models"]):
+            raise ValueError(f"{path}: {len(spans)} models, its header lists {len(h['models'])}")
+        rows += [(m, path, span) for m, span in zip(h["models"], spans, strict=True)]
+    rows.sort(key=lambda row: row[0]["position"])
+    if [m["position"] for m, _, _ in rows] != list(range(first["listing"]["models"])):
         raise ValueError(f"{shards}: the shards do not hold every model of the listing once")
     entries = [
-        ModelEntry(m["id"], m["category"], Path(m["source"]), Path(m["source"]).suffix.lstrip(".")) for m, _ in rows
+        ModelEntry(m["id"], m["category"], Path(m["source"]), Path(m["source"]).suffix.lstrip(".")) for m, _, _ in rows
     ]
-    described = [views for _, views in rows]
+    records = _ShardRecords(rows, len(first["directions"]))
     plan = _plan_of(first, entries, config_path)
     start = time.perf_counter()
     timings: dict = {}
-    index = plan.index(entries, described, backend, timings)
+    index = plan.index(entries, records, backend, timings, fit_models)
     trained = time.perf_counter() - start
     index.save(out)
+    described = [records.seconds[p] for p in range(len(entries))]
     return BuildReport(
         index, len(entries), len(plan.drawing.directions), 0.0, trained, stage_seconds(described, timings)
     )

@@ -127,6 +127,22 @@ def test_shards_merged_give_the_single_build_s_index(store, local_index, render_
     assert_same_index(SketchIndex.load(tmp_path / "index"), local_index)
 
 
+def test_a_merge_fitted_on_a_sample_is_the_single_build_with_that_sample(store, local_index, tmp_path):
+    plan = BuildPlan.of(store, BUILD["descriptor"], BUILD["view_set"], BUILD["vocab_size"])
+    shards = tmp_path / "shards"
+    for i in range(2):
+        build_shard(plan, shards, (i, 2), workers=1)
+    merge_shards(shards, tmp_path / "at-the-cap", fit_models=6)  # the cap at the models: every one
+    assert_same_index(SketchIndex.load(tmp_path / "at-the-cap"), local_index)
+    merge_shards(shards, tmp_path / "merged", fit_models=3)  # one model of each class fits it
+    build_index(store, tmp_path / "single", workers=1, progress=False, fit_models=3, **BUILD)
+    merged = SketchIndex.load(tmp_path / "merged")
+    assert_same_index(merged, SketchIndex.load(tmp_path / "single"))
+    assert [m.to_json() for m in merged.models] == [m.to_json() for m in local_index.models]
+    with pytest.raises(AssertionError):  # every model encoded, with another fit than all six's
+        assert_same_index(merged, local_index)
+
+
 def test_shards_of_other_builds_are_refused(store, tmp_path):
     shards = tmp_path / "shards"
     build_shard(BuildPlan.of(store, "galif-bof", "fibonacci-2", 16), shards, (0, 2), workers=1)
