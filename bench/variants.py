@@ -73,6 +73,7 @@ def run_variant(variant: dict, entries, drawings: list, queries: list, workers: 
     from services.retrieval.build import DRAWING_SIZE, fit_and_index
     from services.retrieval.descriptor import make_descriptor
     from services.retrieval.records import ModelDrawings
+    from services.retrieval.view_inputs import ModelViews
 
     t0 = time.perf_counter()
     flat = [img for per_model in drawings for img in per_model]
@@ -80,13 +81,13 @@ def run_variant(variant: dict, entries, drawings: list, queries: list, workers: 
     with mp.get_context("spawn").Pool(workers, initializer=_init_features, initargs=args) as pool:
         feats = pool.map(_feature, flat, chunksize=32)
     per_view = len(drawings[0])
-    inputs = [feats[i * per_view : (i + 1) * per_view] for i in range(len(drawings))]
+    views = [ModelViews(feats[i * per_view : (i + 1) * per_view]) for i in range(len(drawings))]
     desc = make_descriptor(*args[:1], **args[1])
     backend = make_backend("faiss-flat", desc.dim)
     dirs = make_view_set(variant["view_set"])
     metas = [ModelDrawings(e.id, e.category, str(e.path), (), dirs) for e in entries]
     index = fit_and_index(
-        desc, backend, metas, inputs, variant["view_set"], {**DRAWING_SIZE, "line_mode": variant["line_mode"]}
+        desc, backend, metas, views, variant["view_set"], {**DRAWING_SIZE, "line_mode": variant["line_mode"]}
     )
     out = {**variant, "build_s": round(time.perf_counter() - t0, 1)}
     for name, qs in queries:

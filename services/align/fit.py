@@ -29,9 +29,11 @@ def fit_error(
     """Mean of the cloud->model mean distance and the trimmed model->cloud mean distance.
 
     checkpoint, when given, is called between chunks of the cloud; it raises to stop the work.
-    model_tree: a KD-tree of model_points as given (unposed), kept by a caller that fits the same
-    model again; the cloud is then searched in the model's frame (pose is a similarity: distances
-    there are the cloud's divided by its scale), which spares building a tree of the posed model."""
+    model_tree: a KD-tree of model_points as given (unposed), or of a denser sampling of the same
+    surface that model_points are drawn from (the cloud->model distances are then to that), kept by
+    a caller that fits the same model again; the cloud is then searched in the model's frame (pose is
+    a similarity: distances there are the cloud's divided by its scale), which spares building a
+    tree of the posed model."""
     if not 0 < coverage <= 1:
         raise ValueError(f"coverage must be in (0, 1], got {coverage}")
     checkpoint = checkpoint or (lambda: None)

@@ -5,13 +5,17 @@ Two files in the index directory: thumbnails.bin (the PNGs one after another) an
 (rows + 1 byte offsets; row r's PNG is bin[offsets[r]:offsets[r + 1]], empty for a row without
 one). A loaded store reads the PNGs from a memory map, so a large database's thumbnails (about
 4 KB a view, 175 MB for 300 models on 142 views) cost no memory until asked for. Rows without one
-(models another replica added to a shared backend) have their hits rendered. A save writes both
-files anew, as the index writes its vectors anew (services.retrieval.persistence.save_whole).
+(models another replica added to a shared backend) have their hits rendered. PNGs added since the
+map (a build's, AddModels') wait in a temporary file, not in memory: a build of 10,000 models holds
+none of its 5 GB of thumbnails. A save writes both files anew, as the index writes its vectors anew
+(services.retrieval.persistence.save_whole).
 """
 
 from __future__ import annotations
 
 import mmap
+import shutil
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -25,7 +29,7 @@ class ThumbnailStore:
     def __init__(self):
         self._offsets = np.zeros(1, dtype=np.int64)  # rows + 1
         self._map: mmap.mmap | bytes = b""
-        self._new: list[bytes] = []  # PNGs added since the map was made, in row order
+        self._new = None  # a temporary file of the PNGs added since the map was made, in row order
 
     def __len__(self) -> int:
         """Rows known (with or without a thumbnail)."""
@@ -42,7 +46,12 @@ class ThumbnailStore:
             raise ValueError(f"thumbnails: {len(pngs)} for {rows} views")
         sizes = [len(p) for p in pngs] if pngs else [0] * rows
         self._offsets = np.concatenate([self._offsets, self._offsets[-1] + np.cumsum(sizes, dtype=np.int64)])
-        self._new.extend(p for p in pngs if p)
+        if any(sizes):
+            if self._new is None:
+                self._new = tempfile.TemporaryFile()
+            self._new.seek(0, 2)
+            for png in pngs:
+                self._new.write(png)
 
     def get(self, row: int) -> bytes | None:
         if not 0 <= row < len(self):
@@ -53,7 +62,8 @@ class ThumbnailStore:
         base = len(self._map)
         if end <= base:
             return bytes(self._map[start:end])
-        return b"".join(self._new)[start - base : end - base]  # only while building: not yet saved
+        self._new.seek(start - base)  # added since the map (not saved yet)
+        return self._new.read(end - start)
 
     def save(self, directory: Path) -> None:
         """Write the store's two files into `directory` (nothing when no row has a thumbnail)."""
@@ -62,8 +72,9 @@ class ThumbnailStore:
         data = Path(directory) / DATA
         with open(data, "wb") as f:
             f.write(self._map)
-            for png in self._new:
-                f.write(png)
+            if self._new is not None:
+                self._new.seek(0)
+                shutil.copyfileobj(self._new, f)
         np.save(Path(directory) / OFFSETS, self._offsets, allow_pickle=False)
         self._open(data)
 
@@ -92,4 +103,6 @@ class ThumbnailStore:
     def _open(self, data: Path) -> None:
         with open(data, "rb") as f:
             self._map = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) if data.stat().st_size else b""
-        self._new = []
+        if self._new is not None:
+            self._new.close()
+        self._new = None
