@@ -5,6 +5,7 @@ window (offscreen Qt) and, where a call is made, the real services."""
 from __future__ import annotations
 
 import threading
+import time
 
 import grpc
 import numpy as np
@@ -264,8 +265,17 @@ def test_a_new_retrieve_and_a_revert_show_only_their_own_state(qtbot, window, st
     client.close()
 
 
-def test_cancel_cancels_on_the_server_and_never_hides_what_it_stored(qtbot, window, stack, database, tmp_path):
+def test_cancel_cancels_on_the_server_and_never_hides_what_it_stored(
+    qtbot, window, stack, database, tmp_path, monkeypatch
+):
     from clients.session_client import SessionClient
+    from services.session.server import SessionServicer
+
+    real_rerank = SessionServicer._rerank
+
+    def slow_rerank(self, *args):  # a fault on purpose: a sketch whose views are cached takes 0.3 s,
+        time.sleep(3)  # less than the busy bar's first look at the server's stage
+        return real_rerank(self, *args)
 
     path, scan = scan_file(database, tmp_path, TARGET, "chair.ply")
     client = SessionClient(stack.addresses["session"], TOKEN)
@@ -276,15 +286,16 @@ def test_cancel_cancels_on_the_server_and_never_hides_what_it_stored(qtbot, wind
 
     # Cancel while the server works: no iteration is stored, none shown. The window then asks the
     # server what became of the call (it says: ended, cancelled) and shows nothing.
+    monkeypatch.setattr(SessionServicer, "_rerank", slow_rerank)
     window.act_retrieve.trigger()
-    # At once when the call is on the server: its work (search, five ICPs, thumbnails) takes far
-    # longer than a cancellation's way there; a fixed wait could outlast it on a quick machine.
+    # At once when the call is on the server (its re-ranking held 3 s): a fixed wait could outlast it.
     qtbot.waitUntil(lambda: "step" in window.stage_label.text(), timeout=CALL_MS)  # the server's own word
     window.cancel_button.click()
     wait_idle(qtbot, window)
     assert window.statusBar().currentMessage() == "Cancelled: the server stored nothing"
     qtbot.wait(8000)  # what the server would have finished by now
     assert len(client.iterations(sid).iterations) == 0 and window.hit_strip.count() == 0
+    monkeypatch.setattr(SessionServicer, "_rerank", real_rerank)
 
     # Cancel once the server has stored the iteration (the client reads the history then): too
     # late to undo it, so it is shown, not hidden as a ghost iteration without thumbnails.
