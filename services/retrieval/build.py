@@ -3,7 +3,8 @@
 build_index renders a model store (<Category>/<model>.<ext>) in parallel worker processes: each owns
 a GL context (a renderer) and a copy of the unfitted descriptor, and turns one model into its views'
 descriptor inputs (compact local features for a LocalFeatureDescriptor, else the line drawings).
-The main process fits the descriptor once over them (at most fit_models of them: fit_sample), encodes
+The main process writes each model's to a spill file as it comes (model_records), fits the descriptor
+once over them (at most fit_models of them: fit_sample), reading them back one at a time, encodes
 each and writes the index directory.
 index_from_drawings does the same in memory for drawings already made; render_drawings draws the
 views alone, for callers that describe them more than one way (bench.variants).
@@ -15,6 +16,7 @@ import inspect
 import logging
 import multiprocessing as mp
 import os
+import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -33,6 +35,7 @@ from .backend import IndexBackend, make_backend
 from .descriptor import Descriptor, LocalFeatureDescriptor, descriptor_class
 from .fit_sample import check_fit_models, fit_sample
 from .index import SketchIndex
+from .model_records import ModelSpill
 from .records import ModelDrawings
 from .render_pool import RenderPool
 from .view_inputs import DRAWING_SIZE, DescriptorSpec, ModelViews, describe_renders, descriptor_input, render_views
@@ -232,13 +235,24 @@ def build_index(
     store). progress: a progress bar."""
     check_fit_models(fit_models)  # before any drawing
     plan = BuildPlan.of(models, descriptor, view_set, vocab_size, config_path)
-    start = time.perf_counter()
-    described = plan.describe(None, workers, render_servers, send_meshes, progress)
-    rendered = time.perf_counter() - start
-    start = time.perf_counter()
-    timings: dict = {}
-    index = plan.index(plan.entries, described, backend, timings, fit_models)
-    trained = time.perf_counter() - start
+    out = Path(out)
+    out.absolute().parent.mkdir(parents=True, exist_ok=True)
+    # Each model's views go to a spill file beside the index as they are described, and are read
+    # back one at a time: the build holds the fit's sample, not every model (model_records).
+    with tempfile.TemporaryDirectory(prefix=f".{out.name}.described-", dir=out.absolute().parent) as tmp:
+        names = [e.id for e in plan.entries]
+        spill = ModelSpill(Path(tmp) / "models.pb", names, len(plan.drawing.directions))
+        try:
+            start = time.perf_counter()
+            plan.describe(None, workers, render_servers, send_meshes, progress, sink=spill.add)
+            rendered = time.perf_counter() - start
+            records = spill.records()
+        finally:
+            spill.close()
+        start = time.perf_counter()
+        timings: dict = {}
+        index = plan.index(plan.entries, records, backend, timings, fit_models)
+        trained = time.perf_counter() - start
     index.save(out)
     n_views = len(plan.drawing.directions)
     log.info(
@@ -248,7 +262,8 @@ def build_index(
         rendered,
         trained,
     )
-    return BuildReport(index, len(plan.entries), n_views, rendered, trained, stage_seconds(described, timings))
+    stages = stage_seconds(records.described(), timings)
+    return BuildReport(index, len(plan.entries), n_views, rendered, trained, stages)
 
 
 def render_drawings(

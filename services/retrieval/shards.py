@@ -14,28 +14,23 @@ and shard-I-of-N.pb (one length-prefixed DescribedModel message per model).
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import os
-import struct
 import time
-from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO
 
 import numpy as np
 
-from cloudsketch.v1 import render_pb2
 from services.core.model_store import ModelEntry
 
 from .build import BuildPlan, BuildReport, ModelViews, stage_seconds
 from .fit_sample import check_fit_models
-from .view_inputs import DescriptorSpec, model_from_proto, model_to_proto
+from .model_records import ModelRecords, framed, record_spans
+from .view_inputs import DescriptorSpec
 
 FORMAT = 1
-_LENGTH = struct.Struct("<Q")
 
 
 def parse_shard(text: str) -> tuple[int, int]:
@@ -90,7 +85,7 @@ def build_shard(
         with open(tmp, "wb") as pb:
 
             def sink(k: int, views: ModelViews) -> None:  # each model written as it comes: bounded memory
-                pb.write(_framed(model_to_proto(entries[k].id, views)))
+                pb.write(framed(entries[k].id, views))
                 written.append(k)
                 stages["draw"] += views.draw_s
                 stages["describe"] += views.describe_s
@@ -124,59 +119,10 @@ def build_shard(
     return ShardReport(out / f"{stem}.json", len(entries), time.perf_counter() - start, stages)
 
 
-def _framed(msg) -> bytes:
-    data = msg.SerializeToString()
-    return _LENGTH.pack(len(data)) + data
-
-
 def _write_atomic(path: Path, data: bytes) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_bytes(data)
     os.replace(tmp, path)
-
-
-def _record_spans(path: Path) -> list[tuple[int, int]]:
-    """(offset, size) of each length-prefixed message of a .pb shard, found by their prefixes alone."""
-    spans, end, at = [], path.stat().st_size, 0
-    with open(path, "rb") as pb:
-        while at < end:
-            prefix = pb.read(_LENGTH.size)
-            at += _LENGTH.size
-            if len(prefix) < _LENGTH.size or at + _LENGTH.unpack(prefix)[0] > end:
-                raise ValueError(f"{path}: truncated")
-            (size,) = _LENGTH.unpack(prefix)
-            spans.append((at, size))
-            at += size
-            pb.seek(at)
-    return spans
-
-
-class _ShardRecords:
-    """The models' descriptor inputs and thumbnails read from the shard files one message at a time,
-    by listing position; keeps each model's draw and describe seconds (stage_seconds)."""
-
-    def __init__(self, rows: list[tuple[dict, Path, tuple[int, int]]], views: int):
-        self.rows, self.views = rows, views  # per position: header entry, .pb file, its message's span
-        self.seconds: dict[int, ModelViews] = {}
-
-    def __call__(self, positions: Iterable[int]) -> Iterator[ModelViews]:
-        with contextlib.ExitStack() as stack:
-            files: dict[Path, BinaryIO] = {}  # one open file per shard
-            for p in positions:
-                path = self.rows[p][1]
-                if path not in files:
-                    files[path] = stack.enter_context(open(path, "rb"))
-                yield self._read(files[path], p)  # nothing of it kept here while the next is read
-
-    def _read(self, pb: BinaryIO, position: int) -> ModelViews:
-        model, path, (offset, size) = self.rows[position]
-        pb.seek(offset)
-        msg = render_pb2.DescribedModel.FromString(pb.read(size))
-        if msg.name != model["id"]:
-            raise ValueError(f"{path}: message {msg.name!r} where its header lists {model['id']!r}")
-        views = model_from_proto(msg, self.views)
-        self.seconds[position] = ModelViews([], views.draw_s, views.describe_s)
-        return views
 
 
 def missing_shards(shards: Path) -> tuple[int, list[int]]:
@@ -224,7 +170,7 @@ def merge_shards(
     rows = []
     for h in headers:
         path = Path(shards) / f"{_stem(h['shard'][0], n)}.pb"
-        spans = _record_spans(path)
+        spans = record_spans(path)
         if len(spans) != len(h["models"]):
             raise ValueError(f"{path}: {len(spans)} models, its header lists {len(h['models'])}")
         rows += [(m, path, span) for m, span in zip(h["models"], spans, strict=True)]
@@ -234,16 +180,15 @@ def merge_shards(
     entries = [
         ModelEntry(m["id"], m["category"], Path(m["source"]), Path(m["source"]).suffix.lstrip(".")) for m, _, _ in rows
     ]
-    records = _ShardRecords(rows, len(first["directions"]))
+    records = ModelRecords([(m["id"], path, span) for m, path, span in rows], len(first["directions"]))
     plan = _plan_of(first, entries, config_path)
     start = time.perf_counter()
     timings: dict = {}
     index = plan.index(entries, records, backend, timings, fit_models)
     trained = time.perf_counter() - start
     index.save(out)
-    described = [records.seconds[p] for p in range(len(entries))]
     return BuildReport(
-        index, len(entries), len(plan.drawing.directions), 0.0, trained, stage_seconds(described, timings)
+        index, len(entries), len(plan.drawing.directions), 0.0, trained, stage_seconds(records.described(), timings)
     )
 
 

@@ -1,5 +1,5 @@
-"""The shard merge's memory is bounded by its fit's sample (fit_models), not by the database: it
-reads the shard files one model's message at a time. Real shards of the 20 real meshes (galif-bof
+"""The shard merge's and the single build's memory is bounded by the fit's sample (fit_models), not
+by the database: they read the models' records one message at a time. Real shards of the 20 real meshes (galif-bof
 on 12 views: seconds), measured by the models' inputs alive at once and by tracemalloc's peak."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import weakref
 
 import pytest
 
-from services.retrieval import shards as shards_module
-from services.retrieval.build import BuildPlan
+from services.retrieval import model_records
+from services.retrieval.build import BuildPlan, build_index
 from services.retrieval.index import SketchIndex
 from services.retrieval.shards import build_shard, merge_shards
 from services.retrieval.view_inputs import DescriptorSpec, model_from_proto
@@ -48,7 +48,7 @@ class LiveModels:
 
 def test_the_merge_holds_the_fit_s_sample_and_a_model_or_two_not_every_model(shards, tmp_path, monkeypatch):
     live = LiveModels()
-    monkeypatch.setattr(shards_module, "model_from_proto", live.read)
+    monkeypatch.setattr(model_records, "model_from_proto", live.read)
     held, peak = {}, {}
     for cap in (1, 3, 20):  # 20: every model, as a merge that holds the whole database
         live.most = 0
@@ -66,3 +66,16 @@ def test_the_merge_holds_the_fit_s_sample_and_a_model_or_two_not_every_model(sha
     # framing a view); the one fitted on one model stays under them.
     inputs = sum(p.stat().st_size for p in shards.glob("*.pb"))
     assert peak[1] < 0.8 * inputs < inputs < peak[20], (peak, inputs)
+
+
+def test_the_single_build_holds_the_fit_s_sample_and_a_model_or_two_too(models_dir, tmp_path, monkeypatch):
+    """The build spills each described model to a file beside the index and reads them back."""
+    live = LiveModels()
+    monkeypatch.setattr(model_records, "model_from_proto", live.read)
+    out = tmp_path / "single"
+    built = build_index(
+        models_dir, out, "galif-bof", view_set="fibonacci-12", vocab_size=16, workers=1, progress=False, fit_models=1
+    )
+    assert live.most == 2 and built.models == 20 and len(SketchIndex.load(out).models) == 20
+    assert built.stages["draw"] > 0 and built.stages["describe"] > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["single"]  # the spill is gone
