@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from services.core import formats
 from services.core.camera import DEFAULT_DISTANCE, Camera
 from services.core.lru import Lru
 
@@ -255,17 +256,26 @@ class SketchIndex:
         self._views = np.concatenate([self._views, rows])
 
     def thumbnail(self, hit: Hit) -> bytes | None:
-        """The build's thumbnail of the hit's view (PNG, services.core.thumbnails.SIDE), or None: a hit
-        at a view refinement drew or turned by a roll is not that view, and a model added without
-        thumbnails (by another replica of a shared backend) has none."""
+        """The build's thumbnail of the hit's view (PNG, services.core.thumbnails.SIDE), turned as the
+        hit is when by quarter turns, or None: a hit at a view refinement drew or turned by another
+        angle is not that view, and a model added without thumbnails (by another replica of a
+        shared backend) has none."""
+        quarters = hit.roll_deg / 90.0
+        if abs(quarters - round(quarters)) > 1e-6:
+            return None
         with self._current():
             pos = self._by_id.get(hit.model_id)
-            if hit.roll_deg or pos is None or not 0 <= hit.view_index < self._models[pos].views:
+            if pos is None or not 0 <= hit.view_index < self._models[pos].views:
                 return None
             row = self._first_rows[pos] + int(hit.view_index)
             if not np.allclose(hit.direction, self._views["direction"][row], atol=1e-6):
                 return None
-            return self._thumbnails.get(row)
+            png = self._thumbnails.get(row)
+        if png is None or round(quarters) % 4 == 0:
+            return png
+        # The hit's camera turns the view counter-clockwise by its roll: so does np.rot90 (a render
+        # would light it from the turned camera; the outline is the same).
+        return formats.encode_png(np.ascontiguousarray(np.rot90(formats.load_image(png), round(quarters) % 4)))
 
     # --- search -------------------------------------------------------------------------------
     def search(self, query: np.ndarray | QueryVectors, options: SearchOptions = SearchOptions()) -> list[Hit]:

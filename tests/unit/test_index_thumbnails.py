@@ -68,9 +68,28 @@ def test_no_thumbnail_for_a_view_the_build_did_not_draw(built):
     model = index.models[0].model_id
     assert index.thumbnail(_hit(index, model, 3)) is not None
     assert index.thumbnail(_hit(index, model, 3, direction=(0.0, 0.0, 1.0))) is None  # refined to another view
-    assert index.thumbnail(_hit(index, model, 3, roll_deg=90.0)) is None  # turned
+    assert index.thumbnail(_hit(index, model, 3, roll_deg=30.0)) is None  # turned by other than quarter turns
     assert index.thumbnail(_hit(index, model, 3, view_index=99)) is None  # no such view
     assert index.thumbnail(dataclasses.replace(_hit(index, model, 3), model_id="Cup/none")) is None
+
+
+def test_a_hit_turned_by_quarter_turns_gets_the_view_s_thumbnail_turned_as_its_camera_turns_it(built):
+    """The model where the turned camera sees it (its lights turn with the camera, so the shading is
+    not the same: the model's outline is compared)."""
+    index = SketchIndex.load(built)
+    model = index.models[1]
+    mesh, _ = normalize_mesh(load_mesh(model.source))
+    renderer = PyrenderRenderer()
+    try:
+        for roll in (90.0, 180.0, 270.0, -90.0):
+            hit = _hit(index, model.model_id, 4, roll_deg=roll)
+            stored = formats.load_image(index.thumbnail(hit))
+            result = renderer.render(mesh, index.view_camera(hit.direction, roll))  # the hit's camera
+            fresh = thumbnails.framed(result.color, line_drawing(result, "contours+creases"), thumbnails.SIDE)
+            mine, theirs = stored < 250, fresh < 250
+            assert (mine & theirs).sum() / (mine | theirs).sum() > 0.95, roll
+    finally:
+        renderer.close()
 
 
 def test_thumbnails_survive_adding_a_model_and_saving_again(built, psb_dir, tmp_path):
