@@ -58,7 +58,6 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
         self.config, self.aligner, self.store = config, aligner, store
         metrics = metrics or ServiceMetrics()
         self._sampled: Lru[tuple[np.ndarray, np.ndarray, cKDTree]] = Lru(SAMPLED_KEPT)
-        self._measured: Lru[np.ndarray] = Lru(SAMPLED_KEPT)  # fit errors' subsets of the samples
         self.icp_seconds = metrics.histogram("cloudsketch_icp_seconds", "Time of ICP in an Align call (every start)")
 
     def _samples(self, mesh, seed: int) -> tuple[np.ndarray, np.ndarray, cKDTree]:
@@ -71,18 +70,15 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
 
         return self._sampled.get((digest(mesh.vertices, mesh.faces), self.config.model_samples, seed), make)
 
-    def _fit_error_samples(self, mesh, seed: int, n: int) -> np.ndarray:
+    @staticmethod
+    def _fit_error_samples(points: np.ndarray, n: int) -> np.ndarray:
         """The samples whose distances to the cloud the fit error averages: all the ICP's (n = 0, or
         at least as many as there are), or n of them spread evenly through them (drawn at random over
         the surface, so any even stride is a spread). The cloud's distances to the model are always
         to all of them (fewer would lie farther apart and read farther)."""
-        points = self._samples(mesh, seed)[0]
         if n == 0 or n >= len(points):
             return points
-        return self._measured.get(
-            (digest(mesh.vertices, mesh.faces), self.config.model_samples, seed, n),
-            lambda: points[np.linspace(0, len(points) - 1, n).astype(int)],
-        )
+        return points[np.linspace(0, len(points) - 1, n).astype(int)]
 
     def _initial_poses(self, request) -> list[np.ndarray]:
         """ICP's starts: the pose given, or the candidates a retrieval hit's view implies."""
@@ -115,7 +111,7 @@ class AlignServicer(align_pb2_grpc.AlignServicer):
         starts = self._initial_poses(request)
         params.checkpoint()
         points, normals, tree = self._samples(mesh, params.seed)
-        measured = self._fit_error_samples(mesh, params.seed, request.params.fit_error_samples)
+        measured = self._fit_error_samples(points, request.params.fit_error_samples)
         # Normals ride along so an estimation that needs them need not estimate them.
         with self.icp_seconds.time():
             result, best = align_best_of(self.aligner, np.hstack([points, normals]), cloud, starts, params)
