@@ -23,6 +23,7 @@ from services.core import formats
 
 SIDE = 128  # the thumbnails' side the index build stores (a session with another side renders them)
 OVERSAMPLE = 2
+RENDER_SIDE = SIDE * OVERSAMPLE  # the renders the stored thumbnails are framed from
 MARGIN = 0.05  # each side, as a fraction of the model's longer extent
 MODEL_BELOW = 250  # gray levels below this are the model (the renderer's background is 255, its model <= 215)
 DARKEST, LIGHTEST = 40, 215

@@ -140,7 +140,7 @@ class RetrievalServicer(retrieval_pb2_grpc.RetrievalServicer):
         resp = self._render.RenderViews(req, timeout=downstream_timeout(context, self.config.downstream_timeout_s))
         drawings = [formats.load_image(v.line_drawing.data, name="line drawing") for v in resp.views]
         thumbs = []  # an index drawn at another size than the thumbnails' renders: its hits' are rendered
-        if all(d.shape[:2] == (thumbnails.SIDE * thumbnails.OVERSAMPLE,) * 2 for d in drawings):
+        if all(d.shape[:2] == (thumbnails.RENDER_SIDE,) * 2 for d in drawings):
             shaded = [formats.load_image(v.shaded.data) for v in resp.views]
             thumbs = [thumbnails.png(s, d) for s, d in zip(shaded, drawings, strict=True)]
         return drawings, np.array([convert.vec3_from_proto(v.direction) for v in resp.views]), thumbs

@@ -23,7 +23,7 @@ from services.core.limits import InvalidInput
 from .descriptor import Descriptor, LocalFeatureDescriptor, make_descriptor
 
 # The database drawings' camera image size; also the renders each view's thumbnail is framed from
-DRAWING_SIZE = {"width": thumbnails.SIDE * thumbnails.OVERSAMPLE, "height": thumbnails.SIDE * thumbnails.OVERSAMPLE}
+DRAWING_SIZE = {"width": thumbnails.RENDER_SIDE, "height": thumbnails.RENDER_SIDE}
 # What an Array message may hold: the descriptors' inputs, nothing that needs pickling.
 WIRE_DTYPES = frozenset({"uint8", "int32", "int64", "float32", "float64"})
 
