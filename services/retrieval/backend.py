@@ -72,6 +72,22 @@ class IndexBackend(ABC):
     def search(self, queries: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(Q, dim) -> scores (Q, k) and row ids (Q, k), best first; id -1 where fewer."""
 
+    def scores(self, queries: np.ndarray) -> np.ndarray:
+        """(Q, ntotal) float32: each query's score at every row, in row order; -inf at a row the
+        backend did not score (an approximate backend's misses). What ranking over every model
+        reads (class pooling, turns). This default asks search() for every row; an exact backend
+        may compute the products directly and skip ordering them."""
+        q = checked_matrix(queries, self.dim, "queries", self.name)
+        total = self.ntotal
+        out = np.full((len(q), total), -np.inf, dtype=np.float32)
+        if total == 0:
+            return out
+        found, ids = self.search(q, total)
+        for t in range(len(q)):
+            keep = (ids[t] >= 0) & (ids[t] < total)
+            out[t, ids[t][keep]] = found[t][keep]
+        return out
+
     @abstractmethod
     def save(self, path: Path) -> None:
         """Write the index (a shared backend: where its vectors are, and its row order) to one file."""

@@ -56,8 +56,8 @@ class RetrievalConfig(ServiceConfig):
     refine_ring: int = 6
     refine_ring_deg: float = 6.0
     render_address: str = local_address("render")  # AddModels renders new models there
-    # FAISS threads per search: gRPC already serves queries in parallel, and small searches
-    # gain nothing from OpenMP while oversubscribed cores lose a lot.
+    # FAISS and PyTorch threads per search: gRPC already serves queries in parallel, and small
+    # searches gain nothing from OpenMP while oversubscribed cores lose a lot.
     search_threads: int = 1
     faiss: FaissConfig = field(default_factory=FaissConfig)  # [faiss]
     milvus: MilvusConfig = field(default_factory=MilvusConfig)  # [milvus]

@@ -332,17 +332,17 @@ class SketchIndex:
             if total == 0:
                 return []
             allowed = self._category_filter(options.category)
+            first_rows = np.asarray(self._first_rows, dtype=np.int64)
             if turns.active:
-                scores, rows = self.backend.search(vectors, total)
                 penalties = turns.penalty_table(self._category_names())
-                scores, rows, turn = ranking.rank_turned(
-                    scores, rows, penalties, self._model_category[self._views["model"]]
+                row_scores, turn = ranking.turned_rows(
+                    self._row_scores(vectors), penalties, self._model_category[self._views["model"]]
                 )
                 rolls = np.array([turns.roll_deg(t) for t in range(len(turns.all_degrees))])[turn]
                 if options.pools:
                     return ranking.pooled_hits(
-                        scores,
-                        rows,
+                        row_scores,
+                        first_rows,
                         self._views,
                         self._models,
                         self._model_category,
@@ -351,12 +351,21 @@ class SketchIndex:
                         options.pooling,
                         rolls,
                     )
-                return ranking.grouped_hits(scores, rows, self._views, self._models, allowed, k, per_model, rolls)[0]
+                scores, rows = ranking.ranked_rows(row_scores)
+                return ranking.grouped_hits(
+                    scores, rows, self._views, self._models, allowed, k, per_model, rolls[rows]
+                )[0]
             if options.pools:
                 # Every row is scored: a category's score needs its best models wherever they rank.
-                scores, rows = self.backend.search(vectors, total)
                 return ranking.pooled_hits(
-                    scores[0], rows[0], self._views, self._models, self._model_category, k, per_model, options.pooling
+                    self._row_scores(vectors)[0],
+                    first_rows,
+                    self._views,
+                    self._models,
+                    self._model_category,
+                    k,
+                    per_model,
+                    options.pooling,
                 )
             # Rows are views, so the top rows may hold few models: widen until k models are whole.
             rows_wanted = min(total, max(256, 8 * k * per_model))
@@ -377,8 +386,15 @@ class SketchIndex:
         with self._current():
             if self.backend.ntotal == 0:
                 return np.full((len(q), len(self._models)), -np.inf)
-            scores, rows = self.backend.search(q, self.backend.ntotal)
-            return ranking.best_per_model(scores, rows, self._views["model"], len(self._models))
+            return ranking.best_per_model(self._row_scores(q), np.asarray(self._first_rows, dtype=np.int64))
+
+    def _row_scores(self, vectors: np.ndarray) -> np.ndarray:
+        """(Q, views) every view's score for each vector, in catalogue order (under the lock)."""
+        scores = self.backend.scores(vectors)
+        n = len(self._views)
+        if scores.shape[1] < n:  # a shared backend behind the catalogue: those rows unscored
+            scores = np.hstack([scores, np.full((len(scores), n - scores.shape[1]), -np.inf, np.float32)])
+        return scores[:, :n]
 
     # --- category calibration (turns and offsets) ---------------------------------------------
     @property

@@ -67,59 +67,58 @@ def grouped_hits(
 
 
 def pooled_hits(
-    scores: np.ndarray,
-    rows: np.ndarray,
+    row_scores: np.ndarray,
+    first_rows: np.ndarray,
     views: np.ndarray,
     models: Sequence[CatalogEntry],
     model_category: np.ndarray,
     k: int,
     per_model: int,
     pooling: ClassPooling,
-    rolls: np.ndarray | None = None,
+    row_rolls: np.ndarray | None = None,
 ) -> list[Hit]:
-    """Hits of the k best models by pooled score, from every row ranked best first."""
-    keep = rows >= 0
-    scores, rows = scores[keep].astype(np.float64), rows[keep]
-    rolls = np.zeros(len(rows)) if rolls is None else rolls[keep]
-    owners = views["model"][rows]
-    by_model = np.argsort(owners, kind="stable")  # each model's rows, still best first
-    present, starts = np.unique(owners[by_model], return_index=True)
-    best = scores[by_model[starts]]  # each model's first row is its best view
+    """Hits of the k best models by pooled score. row_scores: every row's score in row order (-inf:
+    not scored; IndexBackend.scores); first_rows: each model position's first row (a model's views
+    are consecutive rows); row_rolls: each row's roll (query turns)."""
+    scores = np.asarray(row_scores, dtype=np.float64)
+    ends = np.append(first_rows[1:], len(scores))
+    best = np.maximum.reduceat(scores, first_rows)  # each model's best view
+    present = np.flatnonzero(np.isfinite(best))
+    best = best[present]
     blended = pooled_scores(best, model_category[present], pooling)
     class_part = blended - (1.0 - pooling.weight) * best  # weight * the category's score
     hits = []
     for pos in np.argsort(-blended, kind="stable")[:k]:
         m = int(present[pos])
-        for i in by_model[starts[pos] : starts[pos] + per_model]:
-            if owners[i] != m:
+        first = int(first_rows[m])
+        own = scores[first : ends[m]]
+        for i in np.argsort(-own, kind="stable")[:per_model]:
+            if not np.isfinite(own[i]):
                 break
-            score = (1.0 - pooling.weight) * float(scores[i]) + float(class_part[pos])
-            hits.append(view_hit(views, models, int(rows[i]), score, float(rolls[i]), float(scores[i])))
+            row = first + int(i)
+            score = (1.0 - pooling.weight) * float(own[i]) + float(class_part[pos])
+            roll = 0.0 if row_rolls is None else float(row_rolls[row])
+            hits.append(view_hit(views, models, row, score, roll, float(own[i])))
     return hits
 
 
-def rank_turned(
-    scores: np.ndarray, rows: np.ndarray, penalties: np.ndarray, row_category: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every row scored by its best turn (cosine - penalty), best first: scores, rows, turns.
-    scores, rows: the backend's answer for each turn's vector, over all rows; penalties: (turns,
+def turned_rows(scores: np.ndarray, penalties: np.ndarray, row_category: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every row's score at its best turn (cosine - penalty) and that turn, in row order. scores:
+    (turns, rows), each turn's vector's score at every row (IndexBackend.scores); penalties: (turns,
     categories by code), inf where a category is not searched at a turn; row_category: each row's code."""
-    total = len(row_category)
-    dense = np.full((len(scores), total), -np.inf)
-    for t in range(len(scores)):
-        keep = rows[t] >= 0
-        dense[t, rows[t][keep]] = scores[t][keep] - penalties[t][row_category[rows[t][keep]]]
+    dense = np.asarray(scores, dtype=np.float64) - penalties[:, row_category]
     turn = dense.argmax(axis=0)
-    best = dense[turn, np.arange(total)]
-    order = np.argsort(-best, kind="stable")
-    order = order[np.isfinite(best[order])]
-    return best[order], order, turn[order]
+    return dense[turn, np.arange(dense.shape[1])], turn
 
 
-def best_per_model(scores: np.ndarray, rows: np.ndarray, view_models: np.ndarray, n_models: int) -> np.ndarray:
-    """(Q, n_models): each query's best score over each model's rows (-inf for a model not among them)."""
-    out = np.full((len(scores), n_models), -np.inf)
-    for v in range(len(scores)):
-        keep = rows[v] >= 0
-        np.maximum.at(out[v], view_models[rows[v][keep]], scores[v][keep])
-    return out
+def ranked_rows(row_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The scored rows best first (ties in row order): scores, rows."""
+    order = np.argsort(-row_scores, kind="stable")
+    order = order[np.isfinite(row_scores[order])]
+    return row_scores[order], order
+
+
+def best_per_model(row_scores: np.ndarray, first_rows: np.ndarray) -> np.ndarray:
+    """(Q, n_models): each query's best score over each model's rows; row_scores (Q, rows) in row
+    order, first_rows each model position's first row."""
+    return np.maximum.reduceat(np.asarray(row_scores, dtype=np.float64), first_rows, axis=1)

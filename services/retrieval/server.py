@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import sys
 import threading
 from collections.abc import Iterator
 
@@ -195,6 +196,16 @@ def add_models_atomically(models, index: SketchIndex, store: ModelStore, limits,
     return [entry.id for entry in written]
 
 
+def search_threads(n: int) -> None:
+    """FAISS's threads, and PyTorch's where the index's descriptor loaded it, for one search: gRPC
+    serves searches in parallel, and a sketch's one network pass on two threads cost 16 ms more CPU
+    than on one (of 57) for the same wall time."""
+    faiss.omp_set_num_threads(max(1, n))
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(max(1, n))
+
+
 class RetrievalService:
     def __init__(self, config: RetrievalConfig):
         if config.index_dir is None:
@@ -202,8 +213,8 @@ class RetrievalService:
                 "retrieval: no index (set CLOUDSKETCH_RETRIEVAL_INDEX_DIR; build one with `cloudsketch index build`)"
             )
         self.config = config
-        faiss.omp_set_num_threads(max(1, config.search_threads))
         index = SketchIndex.load(config.index_dir, backend_factory=lambda name, dim: make_backend(name, dim, config))
+        search_threads(config.search_threads)
         store = ModelStore(config.model_dir, limits=config.limits) if config.model_dir else None
         self.servicer = RetrievalServicer(config, index, store)
         self.metrics = ServiceMetrics()  # the index as it is now (AddModels grows it)

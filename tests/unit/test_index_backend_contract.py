@@ -90,6 +90,25 @@ class TestIndexBackendContract:
         recall = np.mean([len(set(t) & set(i)) / 10 for t, i in zip(truth, ids, strict=True)])
         assert recall >= 0.9, recall
 
+    def test_scores_give_every_row_its_cosine_in_row_order(self, new_backend):
+        """What ranking over all models reads (class pooling, turns): the rows the backend scores
+        carry their cosine (an approximate encoding's, nearly), the others -inf, and search()'s
+        best rows are scored alike."""
+        rng = np.random.default_rng(3)
+        b = new_backend()
+        assert b.scores(_unit(np.ones((2, DIM)))).shape == (2, 0)
+        data = _filled(b, _models(rng, count=8))
+        queries = _unit(data[[0, 50]] + 0.3 * rng.normal(size=(2, DIM)))
+        dense = b.scores(queries)
+        assert dense.shape == (2, len(data)) and dense.dtype == np.float32
+        scored = np.isfinite(dense)
+        assert scored.mean() >= 0.9 and (dense[~scored] == -np.inf).all()
+        np.testing.assert_allclose(dense[scored], (queries @ data.T)[scored], atol=0.03)
+        top, ids = b.search(queries, 5)
+        np.testing.assert_allclose(dense[np.arange(2)[:, None], ids], top, atol=1e-5)
+        with pytest.raises(ValueError, match=b.name):
+            b.scores(np.zeros((1, DIM + 1)))
+
     def test_k_beyond_the_rows_held_pads_with_minus_one(self, new_backend):
         b = new_backend()
         data = _filled(b, _models(np.random.default_rng(2), count=2))
