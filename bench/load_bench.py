@@ -1,7 +1,7 @@
 """Many users at once through the session service: latency per step, errors, memory and CPU per sketch.
 
     python -m bench.load_bench --users N --think-s T --minutes M [--server HOST:PORT --token TOKEN]
-                               [--models DIR --index DIR] [--separate] [--out BENCHMARKS.md]
+                               [--models DIR --index DIR] [--separate] [--label NAME] [--out BENCHMARKS.md]
 
 Without --server the bench starts the stack on --models and --index: `cloudsketch up` (the four
 services in one process), or with --separate one `cloudsketch serve` process per service, so that
@@ -354,12 +354,15 @@ def report(args, result: dict, host: str) -> str:
     command = f"python -m bench.load_bench --users {args.users} --think-s {args.think_s:g} --minutes {args.minutes:g}"
     command += " --separate" if args.separate else ""
     command += f" --replicas {args.replicas}" if args.replicas != 1 else ""
+    command += f" --server {args.server}" if args.server else f" --models {args.models} --index {args.index}"
+    command += f" --label {args.label}" if args.label else ""
     title = f"{args.users} users, {args.think_s:g} s think time, {args.minutes:g} min"
     title += f", {args.replicas} render and {args.replicas} align processes" if args.separate else ""
+    title += f", {args.label}" if args.label else ""
     return f"""### {title}
 
 Machine: {host}, {os.getloadavg()[0]:.1f} when it ended.
-Command: `{command}` ({time.strftime("%Y-%m-%d")}); stack: {where}; models {args.models}, index {args.index}.
+Command: `{command}` ({time.strftime("%Y-%m-%d")}); stack: {where}.
 Deadlines: expensive calls {DEADLINE_S["expensive"]:g} s, cheap ones {DEADLINE_S["cheap"]:g} s;
 {late} calls ran past theirs.
 
@@ -387,16 +390,22 @@ def main(argv=None) -> int:
     p.add_argument("--separate", action="store_true", help="one process per service instead of `cloudsketch up`")
     p.add_argument("--replicas", type=int, default=1, help="with --separate: render and align processes each")
     p.add_argument("--seed", type=int, default=100)
+    p.add_argument(
+        "--label", default=None, help="a name for the database (e.g. I300): in the section's title and marker"
+    )
     p.add_argument("--out", type=Path, default=ROOT / "BENCHMARKS.md")
     args = p.parse_args(argv)
     if not args.server and args.index is None:
         p.error("--index is needed unless --server is given")
+    if args.label is not None and not args.label.replace("-", "").replace("_", "").isalnum():
+        p.error("--label: letters, digits, '-' and '_' only (it names the section's marker)")
     if args.replicas < 1 or (args.replicas > 1 and not args.separate):
         p.error("--replicas must be >= 1, and more than 1 needs --separate")
     host = machine()
     result = run(args)
     print(json.dumps(result), flush=True)
     stack = f"-separate-{args.replicas}" if args.separate else ""
+    stack += f"-{args.label}" if args.label else ""
     write_section(args.out, f"load-bench-{args.users}u-{args.think_s:g}s{stack}", report(args, result, host))
     return 0
 
