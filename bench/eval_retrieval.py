@@ -377,6 +377,7 @@ def run(
     category_turns: see parse_category_turns (a dict sets them); calibration_offsets: the offsets 'cv'
     and 'tune' try (default: the calibration's). query_kw: see make_queries."""
     from services.retrieval.index import SketchIndex
+    from services.retrieval.server import search_threads
 
     pooling = RetrievalConfig().pooling if pooling is None else pooling
     turns = RetrievalConfig().turns if turns is None else turns
@@ -385,6 +386,9 @@ def run(
     t0 = time.perf_counter()
     index = SketchIndex.load(index_dir)
     load_s = time.perf_counter() - t0
+    # Searched as the retrieval service searches: on a busy machine two network threads spin
+    # against each other (a sketch's network pass took 0.5 s of a loaded 2-core machine).
+    search_threads(RetrievalConfig().search_threads)
     queries, described = make_queries(index, query_set, models_dir, quickdraw_dir, seed, per_model, **query_kw)
     if parts or category_turns == "cv":
         queries = list(queries)
