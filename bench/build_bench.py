@@ -85,8 +85,11 @@ def run(models: Path, renders: int | None, workers: int, build: dict) -> dict:
                 **build,
             )
         finally:
+            # The bench's own CPU (its local workers included) before the render processes are
+            # reaped: once waited for, their CPU would count among its children's too.
+            wall, cpu = time.perf_counter() - start, _cpu_s(me) - cpu0
             render_cpu = _stop(servers) if servers else 0.0
-        wall, cpu = time.perf_counter() - start, _cpu_s(me) - cpu0 + render_cpu
+        cpu += render_cpu
     n = built.models
     return {
         "where": f"{renders} render service(s) over gRPC" if renders else f"{workers} local worker process(es)",
