@@ -332,14 +332,12 @@ class SketchIndex:
             if total == 0:
                 return []
             allowed = self._category_filter(options.category)
-            first_rows = np.asarray(self._first_rows, dtype=np.int64)
-            if turns.active:
-                penalties = turns.penalty_table(self._category_names())
-                row_scores, turn = ranking.turned_rows(
-                    self._row_scores(vectors), penalties, self._model_category[self._views["model"]]
-                )
-                rolls = np.array([turns.roll_deg(t) for t in range(len(turns.all_degrees))])[turn]
+            if turns.active or options.pools:
+                # Every row is scored: a category's score needs its best models wherever they rank,
+                # and each row's best turn needs every turn's score.
+                row_scores, rolls = self._scored_rows(vectors, turns)
                 if options.pools:
+                    first_rows = np.asarray(self._first_rows, dtype=np.int64)
                     return ranking.pooled_hits(
                         row_scores,
                         first_rows,
@@ -355,18 +353,6 @@ class SketchIndex:
                 return ranking.grouped_hits(
                     scores, rows, self._views, self._models, allowed, k, per_model, rolls[rows]
                 )[0]
-            if options.pools:
-                # Every row is scored: a category's score needs its best models wherever they rank.
-                return ranking.pooled_hits(
-                    self._row_scores(vectors)[0],
-                    first_rows,
-                    self._views,
-                    self._models,
-                    self._model_category,
-                    k,
-                    per_model,
-                    options.pooling,
-                )
             # Rows are views, so the top rows may hold few models: widen until k models are whole.
             rows_wanted = min(total, max(256, 8 * k * per_model))
             while True:
@@ -387,6 +373,16 @@ class SketchIndex:
             if self.backend.ntotal == 0:
                 return np.full((len(q), len(self._models)), -np.inf)
             return ranking.best_per_model(self._row_scores(q), np.asarray(self._first_rows, dtype=np.int64))
+
+    def _scored_rows(self, vectors: np.ndarray, turns: QueryTurns) -> tuple[np.ndarray, np.ndarray | None]:
+        """Every row's score in catalogue order, and with turns its roll: the score at its best turn."""
+        if not turns.active:
+            return self._row_scores(vectors)[0], None
+        penalties = turns.penalty_table(self._category_names())
+        row_scores, turn = ranking.turned_rows(
+            self._row_scores(vectors), penalties, self._model_category[self._views["model"]]
+        )
+        return row_scores, np.array([turns.roll_deg(t) for t in range(len(turns.all_degrees))])[turn]
 
     def _row_scores(self, vectors: np.ndarray) -> np.ndarray:
         """(Q, views) every view's score for each vector, in catalogue order (under the lock)."""
