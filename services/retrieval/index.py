@@ -337,10 +337,9 @@ class SketchIndex:
                 # and each row's best turn needs every turn's score.
                 row_scores, rolls = self._scored_rows(vectors, turns)
                 if options.pools:
-                    first_rows = np.asarray(self._first_rows, dtype=np.int64)
                     return ranking.pooled_hits(
                         row_scores,
-                        first_rows,
+                        self._model_starts(),
                         self._views,
                         self._models,
                         self._model_category,
@@ -372,7 +371,11 @@ class SketchIndex:
         with self._current():
             if self.backend.ntotal == 0:
                 return np.full((len(q), len(self._models)), -np.inf)
-            return ranking.best_per_model(self._row_scores(q), np.asarray(self._first_rows, dtype=np.int64))
+            return ranking.best_per_model(self._row_scores(q), self._model_starts())
+
+    def _model_starts(self) -> np.ndarray:
+        """Each model position's first row, as ranking reads them (a model's views are consecutive rows)."""
+        return np.asarray(self._first_rows, dtype=np.int64)
 
     def _scored_rows(self, vectors: np.ndarray, turns: QueryTurns) -> tuple[np.ndarray, np.ndarray | None]:
         """Every row's score in catalogue order, and with turns its roll: the score at its best turn."""

@@ -82,7 +82,7 @@ def pooled_hits(
     are consecutive rows); row_rolls: each row's roll (query turns)."""
     scores = np.asarray(row_scores, dtype=np.float64)
     ends = np.append(first_rows[1:], len(scores))
-    best = np.maximum.reduceat(scores, first_rows)  # each model's best view
+    best = best_per_model(scores[None], first_rows)[0]
     present = np.flatnonzero(np.isfinite(best))
     best = best[present]
     blended = pooled_scores(best, model_category[present], pooling)
