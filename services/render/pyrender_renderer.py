@@ -4,11 +4,10 @@ How a view is made: the mesh is uploaded once with each face's *object-space* un
 encoded as its colour (n * 0.5 + 0.5), and drawn flat-shaded with culling off. From that one
 pass come the depth buffer, exact face normals (decoded, then rotated into camera space here,
 so the uploaded colours never depend on the view) and coverage (alpha, from the 4x MSAA that
-pyrender always uses). The shaded colour is Lambert lighting of those normals with lights fixed
-to the camera, computed in numpy: pyrender's PBR shader costs ~5x more per view on a software
-GL, and we control the brightness range exactly (the model stays well below the contour
-threshold of 250 while the background is 255). shading="smooth" adds a second flat pass whose
-colours are interpolated vertex normals, for a smooth-looking colour image (overlays).
+pyrender always uses). The shaded colour is services.render.surface's Lambert lighting of those
+normals, in numpy: pyrender's PBR shader costs ~5x more per view on a software GL.
+shading="smooth" adds a second flat pass whose colours are interpolated vertex normals, for a
+smooth-looking colour image (overlays). services.render.raycast_renderer draws the same without GL.
 
 The MSAA resolve blends a face's colour with the background; the background is the byte 128,
 which decodes to the zero vector, so a blend only scales the normal and its direction is kept.
@@ -23,7 +22,6 @@ import gc
 import logging
 import os
 import sys
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,23 +31,15 @@ from services.core.camera import ORTHOGRAPHIC, Camera
 from services.core.limits import check
 
 from .egl_device import choose_egl_device
-from .renderer import Renderer, RenderFailed, RenderResult
+from .renderer import MeshCache, Renderer, RenderFailed, RenderResult
+from .surface import SHADINGS, SMOOTH_ANGLE_DEG, camera_normals, check_pose, normal_matrix, shade
 
 log = logging.getLogger(__name__)
 
 PLATFORMS = ("egl", "osmesa")
-SHADINGS = ("flat", "smooth")
 
 _BG_BYTE = 128  # the normal passes' background byte; decodes to (almost exactly) the zero vector
-# Lights in camera space (unit vectors towards the light) with their weights, plus ambient.
-_LIGHTS = np.array([[-0.35, 0.45, 1.0], [0.6, -0.25, 0.5]], dtype=np.float32)
-_LIGHTS /= np.linalg.norm(_LIGHTS, axis=1, keepdims=True)
-_LIGHT_WEIGHTS = np.array([0.62, 0.18], dtype=np.float32)
-_AMBIENT = 0.28
-_ALBEDO = 215.0  # light gray; the brightest lit pixel stays <= 215 < 250
-_BACKGROUND = 255.0
 _TRIANGLES = 4  # GLTF primitive mode
-_SMOOTH_ANGLE_DEG = 40.0  # edges sharper than this stay sharp under smooth shading
 
 
 def gl_platform_in_use() -> str | None:
@@ -87,10 +77,8 @@ def _select_platform(platform: str) -> None:
 
 @dataclass
 class _Entry:
-    """One cached mesh: the trimesh (held so its id cannot be reused) and its scene nodes."""
+    """One cached mesh's scene nodes."""
 
-    mesh: object
-    content: int  # hash(mesh) when uploaded
     flat: object  # pyrender Node
     smooth: object | None
 
@@ -143,32 +131,6 @@ def _view_vectors(camera: Camera) -> np.ndarray:
     return view.reshape(3, -1)
 
 
-def _to_camera(raw: np.ndarray, normal_matrix: np.ndarray, view_vec: np.ndarray) -> np.ndarray:
-    """Object-space normals up to scale (3, K) -> unit camera-space normals (3, K) facing the eye."""
-    n = normal_matrix @ raw
-    norm = np.sqrt(np.einsum("ij,ij->j", n, n))
-    # A face seen from behind (inconsistent winding, open sheets) still faces the viewer.
-    facing = np.einsum("ij,ij->j", n, np.broadcast_to(view_vec, n.shape))
-    scale = np.divide(
-        np.where(facing < 0, -1.0, 1.0).astype(np.float32), norm, out=np.zeros_like(norm), where=norm > 1e-3
-    )
-    n *= scale
-    return n
-
-
-def _normal_matrix(camera: Camera, pose: np.ndarray) -> np.ndarray:
-    """Object-to-camera matrix for normals; the inverse transpose is right under non-uniform scale."""
-    linear = camera.view_matrix()[:3, :3] @ pose[:3, :3]
-    return np.linalg.inv(linear).T.astype(np.float32)
-
-
-def shade(normals: np.ndarray, coverage: np.ndarray) -> np.ndarray:
-    """Lambert lighting of planar camera-space normals (3, K), on white by coverage -> (K,) gray."""
-    lam = _AMBIENT + _LIGHT_WEIGHTS @ np.maximum(_LIGHTS @ normals, 0.0)
-    gray = np.minimum(_ALBEDO * lam, _ALBEDO)
-    return gray * coverage + _BACKGROUND * (1.0 - coverage)
-
-
 def _gather(rgba: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """RGBA pixels at flat indices idx as (K, 4) uint8, moving each pixel as one 4-byte word."""
     words = np.ascontiguousarray(rgba).view(np.uint32).reshape(-1)
@@ -198,15 +160,6 @@ def _pyrender_camera(pr, key: tuple):
     return pr.PerspectiveCamera(yfov=np.radians(size), aspectRatio=aspect, znear=znear, zfar=zfar)
 
 
-def _check_pose(pose) -> np.ndarray:
-    m = np.eye(4) if pose is None else np.asarray(pose, dtype=np.float64)
-    if m.shape != (4, 4) or not np.isfinite(m).all():
-        raise ValueError(f"pose must be a finite 4x4 matrix, got shape {m.shape}")
-    if abs(np.linalg.det(m[:3, :3])) < 1e-12:
-        raise ValueError("pose must be invertible (its 3x3 part is singular)")
-    return m
-
-
 class PyrenderRenderer(Renderer):
     """pyrender offscreen renderer. Use it from the thread that made it (see worker.RenderWorker)."""
 
@@ -216,8 +169,6 @@ class PyrenderRenderer(Renderer):
     def __init__(self, platform: str = "egl", shading: str = "flat", cache_size: int = 32):
         if shading not in SHADINGS:
             raise ValueError(f"renderer shading must be one of {', '.join(SHADINGS)}, got {shading!r}")
-        if cache_size < 1:
-            raise ValueError(f"renderer cache_size must be >= 1, got {cache_size}")
         _select_platform(platform)
         import pyrender  # only now: importing it imports OpenGL, which fixes the platform
 
@@ -235,7 +186,7 @@ class PyrenderRenderer(Renderer):
     def _open(self) -> None:
         """A new GL context with an empty scene: uploaded meshes belong to the context that made them."""
         pr = self._pr
-        self._cache: OrderedDict[tuple, _Entry] = OrderedDict()
+        self._cache = MeshCache(self._cache_size, self._build, self._evict)
         self._visible: _Entry | None = None
         self._scene = pr.Scene(bg_color=[_BG_BYTE / 255.0] * 3 + [0.0], ambient_light=[0.0] * 3)
         self._cam_node = None
@@ -261,29 +212,7 @@ class PyrenderRenderer(Renderer):
         self._open()
 
     # --- mesh cache ---------------------------------------------------------------------
-    def _entry(self, mesh) -> _Entry:
-        if not isinstance(mesh, trimesh.Trimesh):
-            raise TypeError(f"render expects a trimesh.Trimesh, got {type(mesh).__name__}")
-        vertices, faces = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-        if len(vertices) == 0 or len(faces) == 0:
-            raise ValueError("cannot render an empty mesh (no vertices or faces)")
-        # The entry holds the mesh, so its id is not reused while cached; trimesh's content hash
-        # (cached until the arrays change) catches a mesh edited in place.
-        key = (id(mesh), len(vertices), len(faces))
-        entry = self._cache.get(key)
-        if entry is not None and entry.mesh is mesh and entry.content == hash(mesh):
-            self._cache.move_to_end(key)
-            return entry
-        if entry is not None:
-            self._evict(key)
-        entry = self._build(mesh, vertices, faces)
-        self._cache[key] = entry
-        while len(self._cache) > self._cache_size:
-            self._evict(next(iter(self._cache)))
-        return entry
-
-    def _evict(self, key: tuple) -> None:
-        old = self._cache.pop(key)
+    def _evict(self, old: _Entry) -> None:
         for node in old.nodes():
             self._scene.remove_node(node)  # pyrender frees its GL buffers on the next render
         if self._visible is old:
@@ -298,7 +227,7 @@ class PyrenderRenderer(Renderer):
         nodes = [self._mesh_node(flat, v)]
         if self.shading == "smooth":
             # Vertices split along sharp edges, so a box stays a box and a sphere looks round.
-            split = trimesh.graph.smooth_shade(mesh, angle=np.radians(_SMOOTH_ANGLE_DEG), facet_minarea=None)
+            split = trimesh.graph.smooth_shade(mesh, angle=np.radians(SMOOTH_ANGLE_DEG), facet_minarea=None)
             smooth = pr.Primitive(
                 positions=np.asarray(split.vertices, dtype=np.float32),
                 indices=np.asarray(split.faces, dtype=np.uint32),
@@ -306,7 +235,7 @@ class PyrenderRenderer(Renderer):
                 mode=_TRIANGLES,
             )
             nodes.append(self._mesh_node(smooth, v))
-        return _Entry(mesh=mesh, content=hash(mesh), flat=nodes[0], smooth=nodes[1] if len(nodes) > 1 else None)
+        return _Entry(flat=nodes[0], smooth=nodes[1] if len(nodes) > 1 else None)
 
     def _mesh_node(self, primitive, vertices: np.ndarray):
         pm = self._pr.Mesh([primitive], is_visible=False)
@@ -357,8 +286,8 @@ class PyrenderRenderer(Renderer):
         if self.max_image_side is not None:
             for side in ("width", "height"):
                 check(f"camera.{side}", getattr(camera, side), self.max_image_side, "the GL driver's maximum")
-        pose = _check_pose(pose)
-        entry = self._entry(mesh)
+        pose = check_pose(pose)
+        entry = self._cache.get(mesh)
         try:
             rgba, depth, smooth_rgba = self._draw(entry, camera, pose)
         except Exception as exc:
@@ -373,13 +302,13 @@ class PyrenderRenderer(Renderer):
         idx = np.flatnonzero(rgba[..., 3])
         covered = _gather(rgba, idx)
         view_vec = self._view_vec if self._view_vec.shape[1] == 1 else self._view_vec[:, idx]
-        nmat = _normal_matrix(camera, pose)
+        nmat = normal_matrix(camera, pose)
         raw, coverage = _decode(covered)
-        normals_k = _to_camera(raw, nmat, view_vec)
+        normals_k = camera_normals(raw, nmat, view_vec)
         shading_k = normals_k
         if smooth_rgba is not None:
             smooth_px = _gather(smooth_rgba, idx)
-            shading_k = _to_camera(_decode(smooth_px)[0], nmat, view_vec)
+            shading_k = camera_normals(_decode(smooth_px)[0], nmat, view_vec)
         has_depth = depth.reshape(-1)[idx] > 0  # RenderResult: normals are 0 where depth is 0
         normals = _scatter_rows(normals_k[:, has_depth], idx[has_depth], h * w)
         gray = np.full(h * w, 255, dtype=np.uint8)

@@ -1,0 +1,168 @@
+"""A renderer without OpenGL: one ray per pixel through Open3D's RaycastingScene (Embree).
+
+Why: on a machine without a GPU, pyrender draws through Mesa's software rasteriser with 4x MSAA,
+about 25 ms a 256x256 view, half of an index build's time; a bounding-volume hierarchy built once
+per mesh answers the same view's 65k rays in a few milliseconds on one core.
+
+What a view gives is what the pyrender plugin's flat pass gives (services.render.pyrender_renderer):
+depth along the view axis, each covered pixel's face normal (trimesh's, rotated into camera space
+and turned towards the eye) and the same Lambert shading of those normals. One ray per pixel means
+no multisampling: coverage is 0 or 1, so edges are not blended. shading="smooth" interpolates the
+vertex normals of the mesh split along sharp edges, as pyrender's smooth pass does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from services.core.camera import ORTHOGRAPHIC, Camera
+from services.core.limits import check
+
+from .renderer import MeshCache, Renderer, RenderResult
+from .surface import SHADINGS, SMOOTH_ANGLE_DEG, camera_normals, check_pose, normal_matrix, shade
+
+MAX_SIDE = 8192
+BLOCK = 1 << 18  # rays cast at once: 7 MB of rays and about as much of answers, whatever the image size
+
+
+@dataclass
+class _Scene:
+    scene: object  # open3d RaycastingScene
+    face_normals: np.ndarray  # (F, 3) float32, trimesh's
+    smooth: np.ndarray | None  # (F, 3, 3) float32 corner normals, or None
+
+
+def camera_rays(camera: Camera, flat: np.ndarray) -> np.ndarray:
+    """Rays in camera space through the centres of the pixels `flat` (row-major indices), (K, 7)
+    float32: origin xyz, direction xyz and a 1, so that one matrix product moves them all (see
+    _ray_transform). A direction's z is -1, so a hit's parameter t is its depth along the view axis."""
+    x = (flat % camera.width + 0.5) / camera.width * 2 - 1  # normalised device coordinates
+    y = 1 - (flat // camera.width + 0.5) / camera.height * 2
+    rays = np.zeros((flat.size, 7), dtype=np.float32)
+    rays[:, 5] = -1.0
+    rays[:, 6] = 1.0
+    if camera.projection == ORTHOGRAPHIC:
+        rays[:, 0] = x * camera.ortho_scale * camera.aspect
+        rays[:, 1] = y * camera.ortho_scale
+    else:
+        f = 1.0 / np.tan(np.radians(camera.yfov_deg) / 2)
+        rays[:, 3] = x * camera.aspect / f
+        rays[:, 4] = y / f
+    return rays
+
+
+def _ray_transform(cam_to_obj: np.ndarray) -> np.ndarray:
+    """(7, 6) float32 M with camera_rays @ M = the rays in object space (origins moved, directions turned)."""
+    m = np.zeros((7, 6), dtype=np.float32)
+    rot_t = cam_to_obj[:3, :3].T
+    m[0:3, 0:3] = rot_t
+    m[3:6, 3:6] = rot_t
+    m[6, 0:3] = cam_to_obj[:3, 3]
+    return m
+
+
+class RaycastRenderer(Renderer):
+    """Embree ray casting on the CPU. platform is accepted for the render service's config and ignored.
+
+    threads: Open3D's threads per view (1: an index build already runs a process per core).
+    """
+
+    name = "raycast"
+    max_image_side = MAX_SIDE
+
+    def __init__(self, platform: str | None = None, shading: str = "flat", cache_size: int = 32, threads: int = 1):
+        if shading not in SHADINGS:
+            raise ValueError(f"renderer shading must be one of {', '.join(SHADINGS)}, got {shading!r}")
+        import open3d as o3d
+
+        self._o3d = o3d
+        self.shading = shading
+        self.threads = threads
+        self.gl_renderer = "Open3D RaycastingScene (Embree, CPU)"
+        self._cache = MeshCache(cache_size, self._prepare)
+        self._ray_cache: dict[tuple, np.ndarray] = {}
+        self._closed = False
+
+    def _prepare(self, mesh, vertices: np.ndarray, faces: np.ndarray) -> _Scene:
+        o3d = self._o3d
+        scene = o3d.t.geometry.RaycastingScene(nthreads=self.threads)
+        scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
+        return _Scene(
+            scene=scene,
+            face_normals=np.asarray(mesh.face_normals, dtype=np.float32),
+            smooth=_corner_normals(mesh) if self.shading == "smooth" else None,
+        )
+
+    def _rays(self, camera: Camera, start: int, stop: int) -> np.ndarray:
+        """Camera-space rays of pixels start..stop; a whole small image's are kept per camera shape."""
+        if stop - start < BLOCK and start == 0:
+            key = (camera.projection, camera.ortho_scale, camera.yfov_deg, camera.width, camera.height)
+            if key not in self._ray_cache:
+                if len(self._ray_cache) >= 8:
+                    self._ray_cache.clear()
+                self._ray_cache[key] = camera_rays(camera, np.arange(start, stop))
+            return self._ray_cache[key]
+        return camera_rays(camera, np.arange(start, stop))
+
+    def _cast(self, scene, camera: Camera, to_object: np.ndarray, want_uv: bool):
+        """Every pixel's hit in BLOCKs of rays: t (N,) float32 (inf: none), face ids (N,), uvs or None."""
+        n = camera.width * camera.height
+        t = np.empty(n, dtype=np.float32)
+        faces = np.empty(n, dtype=np.uint32)
+        uv = np.empty((n, 2), dtype=np.float32) if want_uv else None
+        for start in range(0, n, BLOCK):
+            stop = min(n, start + BLOCK)
+            rays = self._rays(camera, start, stop) @ to_object
+            hit = scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
+            t[start:stop] = hit["t_hit"].numpy()
+            faces[start:stop] = hit["primitive_ids"].numpy()
+            if uv is not None:
+                uv[start:stop] = hit["primitive_uvs"].numpy()
+        return t, faces, uv
+
+    def render(self, mesh, camera: Camera, pose: np.ndarray | None = None) -> RenderResult:
+        if self._closed:
+            raise RuntimeError("renderer is closed")
+        for side in ("width", "height"):
+            check(f"camera.{side}", getattr(camera, side), MAX_SIDE, "the ray caster's maximum")
+        pose = check_pose(pose)
+        entry = self._cache.get(mesh)
+        # Camera space -> object space: the rays meet the untransformed mesh, and an affine map keeps t.
+        to_object = _ray_transform(np.linalg.inv(pose) @ camera.pose())
+        t, faces, uv = self._cast(entry.scene, camera, to_object, entry.smooth is not None)
+        idx = np.flatnonzero(np.isfinite(t) & (t >= camera.znear) & (t <= camera.zfar))
+        faces = faces[idx].astype(np.int64)
+        h, w = camera.height, camera.width
+        depth = np.zeros(h * w, dtype=np.float32)
+        depth[idx] = t[idx]
+        nmat = normal_matrix(camera, pose)
+        view_vec = np.array([[0.0], [0.0], [1.0]], dtype=np.float32)
+        if camera.projection != ORTHOGRAPHIC:
+            view_vec = -camera_rays(camera, idx)[:, 3:6].T
+        normals_k = camera_normals(entry.face_normals[faces].T, nmat, view_vec)
+        shading_k = normals_k
+        if uv is not None:
+            uv = uv[idx]
+            weights = np.stack([1.0 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], axis=1)
+            shading_k = camera_normals(np.einsum("kc,kcj->jk", weights, entry.smooth[faces]), nmat, view_vec)
+        normals = np.zeros((h * w, 3), dtype=np.float32)
+        normals[idx] = normals_k.T
+        gray = np.full(h * w, 255, dtype=np.uint8)
+        gray[idx] = np.rint(shade(shading_k, np.ones(len(idx), dtype=np.float32))).astype(np.uint8)
+        color = np.repeat(gray[:, None], 3, axis=1)
+        return RenderResult(color=color.reshape(h, w, 3), depth=depth.reshape(h, w), normals=normals.reshape(h, w, 3))
+
+    def close(self) -> None:
+        self._cache.clear()
+        self._closed = True
+
+
+def _corner_normals(mesh) -> np.ndarray:
+    """Each face's three corner normals, smoothed across edges flatter than the smooth angle."""
+    split = trimesh.graph.smooth_shade(mesh, angle=np.radians(SMOOTH_ANGLE_DEG), facet_minarea=None)
+    if len(split.faces) != len(mesh.faces):  # the split keeps faces in order; fall back to flat if not
+        return np.repeat(np.asarray(mesh.face_normals, dtype=np.float32)[:, None, :], 3, axis=1)
+    return np.asarray(split.vertex_normals, dtype=np.float32)[np.asarray(split.faces)]

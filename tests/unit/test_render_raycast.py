@@ -1,0 +1,73 @@
+"""RaycastRenderer against pyrender on real meshes, and its rays cast in blocks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from services.core.camera import PERSPECTIVE, Camera
+from services.core.formats import load_mesh
+from services.core.geometry import normalize_mesh
+from services.core.views import view_set
+from services.render import raycast_renderer
+from services.render.line_drawing import line_drawing
+from services.render.raycast_renderer import RaycastRenderer
+from tests.conftest import psb_mesh_path
+
+
+@pytest.fixture(scope="module")
+def raycast():
+    r = RaycastRenderer()
+    yield r
+    r.close()
+
+
+@pytest.mark.parametrize("category", ["Chair", "Ant"])
+def test_line_drawings_match_pyrenders_on_psb_meshes(renderer, raycast, category):
+    """The database's drawings barely move when the renderer changes: the same silhouettes, depth
+    and normals, lines within a pixel (pyrender's MSAA samples sit off the pixel centre)."""
+    mesh, _ = normalize_mesh(load_mesh(psb_mesh_path(category)))
+    moved, inked = [], []
+    for direction in view_set("polar-142")[::20]:
+        cam = Camera.from_direction(direction)
+        a, b = renderer.render(mesh, cam), raycast.render(mesh, cam)
+        fa, fb = a.depth > 0, b.depth > 0
+        assert np.mean(fa != fb) < 0.01  # silhouettes agree but for edge pixels
+        both = fa & fb
+        # pyrender's depth is one MSAA sample's, a third of a pixel (0.008) off centre: 0.006 on a slope of 1.
+        assert np.median(np.abs(a.depth[both] - b.depth[both])) < 0.01
+        assert np.median(np.sum(a.normals[both] * b.normals[both], axis=-1)) > 0.99
+        la, lb = line_drawing(a), line_drawing(b)
+        moved.append(np.mean(la != lb))
+        inked.append(np.mean(la == 0))
+    assert np.mean(moved) < 0.35 * np.mean(inked)
+
+
+@pytest.mark.parametrize("projection", ["orthographic", PERSPECTIVE])
+def test_an_image_larger_than_a_block_is_the_same_cast_in_blocks(box, projection, monkeypatch):
+    cam = Camera.from_direction([0.4, 0.7, 1.0], projection=projection, width=90, height=70)
+    whole = RaycastRenderer(shading="smooth").render(box, cam)
+    monkeypatch.setattr(raycast_renderer, "BLOCK", 1000)  # 90x70 pixels in 7 blocks
+    blocks = RaycastRenderer(shading="smooth").render(box, cam)
+    for field in ("color", "depth", "normals"):
+        assert np.array_equal(getattr(whole, field), getattr(blocks, field)), field
+
+
+def test_the_render_service_config_accepts_it_with_a_gl_platform(box):
+    """The render service passes its GL platform to every renderer; the ray caster needs none."""
+    for platform in ("egl", "osmesa", None):
+        res = RaycastRenderer(platform=platform).render(box, Camera(width=32, height=32))
+        assert (res.depth > 0).any()
+
+
+def test_depth_is_exact_at_pixel_centres_on_a_tilted_plane(raycast):
+    corners = 2.0 * np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])  # beyond the frame
+    plane = trimesh.Trimesh(np.c_[corners, corners @ [0.5, 0.3]], [[0, 1, 2], [0, 2, 3]])  # z = 0.5x + 0.3y
+    cam = Camera(width=64, height=64)
+    depth = raycast.render(plane, cam).depth
+    rows, cols = np.mgrid[0:64, 0:64]
+    x = ((cols + 0.5) / 64 * 2 - 1) * cam.ortho_scale
+    y = (1 - (rows + 0.5) / 64 * 2) * cam.ortho_scale
+    assert (depth > 0).all()
+    assert np.abs(depth - (2.5 - (0.5 * x + 0.3 * y))).max() < 1e-5
