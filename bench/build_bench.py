@@ -1,6 +1,6 @@
 """The index build's throughput on render services over gRPC, and its time per stage and model.
 
-    python -m bench.build_bench --models DIR [--renders 1,2] [--local] [--out JSON]
+    python -m bench.build_bench --models DIR [--renders 1,2] [--local] [--renderers A,B] [--passes N] [--out JSON]
 
 For each count R of --renders, starts R render service processes (`cloudsketch serve render` on
 loopback ports, a throwaway auth secret) and runs the build of every model of DIR through them
@@ -9,7 +9,9 @@ otherwise. --local also runs the local build (worker processes, as many as the l
 run: the wall seconds of drawing + describing and of fit + encode, models per minute, the
 core-seconds (CPU time of the build process, its workers and the render processes), the load
 average, and per model the mean seconds of each stage (draw, describe: where they ran; fit,
-encode: the whole database's, divided by the models).
+encode: the whole database's, divided by the models). --renderers runs all of that once per
+renderer plugin (the render service's `renderer`, through CLOUDSKETCH_RENDER_RENDERER), the
+renderers alternated --passes times so that they are compared side by side at the same load.
 """
 
 from __future__ import annotations
@@ -92,6 +94,7 @@ def run(models: Path, renders: int | None, workers: int, build: dict) -> dict:
         cpu += render_cpu
     n = built.models
     return {
+        "renderer": os.environ.get("CLOUDSKETCH_RENDER_RENDERER", "configured"),
         "where": f"{renders} render service(s) over gRPC" if renders else f"{workers} local worker process(es)",
         "models": n,
         "views_per_model": built.views_per_model,
@@ -112,6 +115,8 @@ def main(argv=None) -> int:
     p.add_argument("--models", type=Path, required=True)
     p.add_argument("--renders", default="1,2", help="render service counts, comma-separated")
     p.add_argument("--local", action="store_true", help="also the local build")
+    p.add_argument("--renderers", default=None, help="renderer plugins to compare, comma-separated")
+    p.add_argument("--passes", type=int, default=1, help="with --renderers: how often each runs, alternated")
     p.add_argument("--descriptor", default=None)
     p.add_argument("--view-set", default=None)
     p.add_argument("--out", type=Path, default=None, help="write the results as JSON here too")
@@ -121,9 +126,15 @@ def main(argv=None) -> int:
     os.environ.pop("CLOUDSKETCH_TOKEN", None)
     counts = [int(c) for c in args.renders.split(",") if c]
     build = {"descriptor": args.descriptor, "view_set": args.view_set}
-    results = [run(args.models, r, r, build) for r in counts]
-    if args.local:
-        results.append(run(args.models, None, max(counts), build))
+    results = []
+    renderers = args.renderers.split(",") if args.renderers else [None]
+    for _ in range(args.passes if args.renderers else 1):
+        for renderer in renderers:
+            if renderer is not None:
+                os.environ["CLOUDSKETCH_RENDER_RENDERER"] = renderer  # the render processes inherit it
+            results += [run(args.models, r, r, build) for r in counts]
+            if args.local:
+                results.append(run(args.models, None, max(counts, default=2), build))
     out = {"date": time.strftime("%Y-%m-%d"), "cores": os.cpu_count(), "runs": results}
     text = json.dumps(out, indent=2)
     print(text)

@@ -57,7 +57,8 @@ RUN pip install -c constraints.txt --no-deps . \
 from services.core.plugins import GROUPS; assert all(ep(group=g) for g in GROUPS)" \
     && python -c "import trimesh; from services.core.camera import Camera; \
 from services.render.pyrender_renderer import PyrenderRenderer as R; \
-r = R(platform='egl'); assert r.render(trimesh.creation.box(), Camera.from_direction([1, 1, 1])).depth.max() > 0"
+from services.render.raycast_renderer import RaycastRenderer; \
+assert all(r.render(trimesh.creation.box(), Camera.from_direction([1, 1, 1])).depth.max() > 0 for r in (R(platform='egl'), RaycastRenderer()))"
 
 COPY deploy/healthcheck.py deploy/init-index.sh /app/deploy/
 

@@ -10,8 +10,10 @@ from services.core.defaults import LINE_MODE, METRICS_PORTS, PORTS, VIEW_SET
 class RenderConfig(ServiceConfig):
     port: int = PORTS["render"]
     metrics_port: int | None = METRICS_PORTS["render"]
-    renderer: str = "pyrender"  # entry point in cloudsketch.renderers
-    platform: str = "egl"  # GL platform: egl (headless GPU or Mesa) or osmesa (software fallback)
+    # Entry point in cloudsketch.renderers. raycast: Embree on the CPU, no GL, about half pyrender's
+    # time a view without a GPU; pyrender: OpenGL, which a GPU draws fastest (EGL).
+    renderer: str = "raycast"
+    platform: str = "egl"  # pyrender's GL platform: egl (headless GPU or Mesa) or osmesa (software fallback)
     view_set: str = VIEW_SET  # GetViewSet's and RenderViews' default
     line_mode: str = LINE_MODE  # or "silhouette"
     call_timeout_s: float = 120.0  # longest one request may hold the GL worker

@@ -62,8 +62,9 @@ class ViewDrawing:
 
     @property
     def camera_params(self) -> dict:
-        """What the index keeps of how its views were drawn (SketchIndex.camera_params)."""
-        return {**DRAWING_SIZE, "line_mode": self.line_mode}
+        """What the index keeps of how its views were drawn (SketchIndex.camera_params); its
+        renderer too, so that views drawn later in-process are drawn by the same one."""
+        return {**DRAWING_SIZE, "line_mode": self.line_mode, "renderer": self.renderer}
 
 
 @dataclass(frozen=True)

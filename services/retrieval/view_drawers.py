@@ -2,8 +2,8 @@
 
 The retrieval service asks the render service (RenderViews, all models at once); `cloudsketch
 search --index` and the evaluation draw in-process from the meshes the index's catalog names, with
-the renderer plugin the render service would use. Both draw exactly as the index build did: the
-index's cameras and line mode.
+the renderer plugin the index was drawn with (its camera_params; else the one the render service
+would use). Both draw as the index build did: the index's cameras and line mode.
 """
 
 from __future__ import annotations
@@ -47,13 +47,14 @@ class LocalDrawer:
     def __call__(self, requests: Sequence[tuple[str, Sequence[Camera]]]) -> list[list[np.ndarray]]:
         from services.render.line_drawing import line_drawing
 
-        if self._renderer is None:  # the render service's renderer and GL platform (its config)
+        if self._renderer is None:  # the index's renderer, with the render service's GL platform (its config)
             from services.core import plugins
             from services.render.renderer import Renderer
             from services.render.server import load_config
 
             cfg = load_config()
-            self._renderer = plugins.load_class(plugins.RENDERERS, cfg.renderer, Renderer)(platform=cfg.platform)
+            name = self.index.camera_params.get("renderer", cfg.renderer)
+            self._renderer = plugins.load_class(plugins.RENDERERS, name, Renderer)(platform=cfg.platform)
         return [
             [line_drawing(self._renderer.render(self._mesh(model_id), cam), self.line_mode) for cam in cameras]
             for model_id, cameras in requests

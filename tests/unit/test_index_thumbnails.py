@@ -9,11 +9,11 @@ import shutil
 import numpy as np
 import pytest
 
-from services.core import formats, thumbnails
+from services.core import formats, plugins, thumbnails
 from services.core.formats import load_mesh
 from services.core.geometry import normalize_mesh
 from services.render.line_drawing import line_drawing
-from services.render.pyrender_renderer import PyrenderRenderer
+from services.render.renderer import Renderer
 from services.retrieval.index import SketchIndex
 from services.retrieval.persistence import IndexIntegrityError
 from services.retrieval.records import Hit
@@ -43,10 +43,15 @@ def _hit(index: SketchIndex, model_id: str, view: int, **changes) -> Hit:
     return dataclasses.replace(hit, **changes)
 
 
+def _renderer_of(index: SketchIndex) -> Renderer:
+    """The renderer the index was drawn with, as a session's render service would draw."""
+    return plugins.load_class(plugins.RENDERERS, index.camera_params["renderer"], Renderer)()
+
+
 def test_every_database_view_has_the_thumbnail_a_render_of_its_camera_gives(built):
     index = SketchIndex.load(built)
     assert (built / DATA).is_file() and (built / OFFSETS).is_file()
-    renderer = PyrenderRenderer()
+    renderer = _renderer_of(index)
     try:
         for model in index.models:
             mesh, _ = normalize_mesh(load_mesh(model.source))
@@ -79,7 +84,7 @@ def test_a_hit_turned_by_quarter_turns_gets_the_view_s_thumbnail_turned_as_its_c
     index = SketchIndex.load(built)
     model = index.models[1]
     mesh, _ = normalize_mesh(load_mesh(model.source))
-    renderer = PyrenderRenderer()
+    renderer = _renderer_of(index)
     try:
         for roll in (90.0, 180.0, 270.0, -90.0):
             hit = _hit(index, model.model_id, 4, roll_deg=roll)

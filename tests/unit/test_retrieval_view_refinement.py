@@ -105,7 +105,7 @@ def test_refinement_finds_the_sketchs_view_of_the_right_model(small_index, drawe
     assert other and all(after[m] == before[m] for m in other)  # only the first category is refined
     for model_id, hit in after.items():
         assert hit.score >= before[model_id].score - 1e-9  # a model's score never falls
-    assert before[target].view_index == 10 and before[target].score < 0.95
+    assert before[target].view_index == 10 and before[target].score < 0.97
     hit = refined[0]
     assert hit.model_id == target and hit.view_index == 10  # the database view it refined
     assert hit.score == pytest.approx(1.0, abs=1e-3)  # the ring passes through the sketch's own view
@@ -302,3 +302,18 @@ def test_index_build_calibrates_with_sketches(small_index, psb_dir, tmp_path, ca
     built = SketchIndex.load(out)
     assert built.category_turns == {c: tuple(d) for c, d in said["turns"].items()}
     assert built.category_offsets == said["offsets"]
+
+
+def test_views_drawn_later_use_the_renderer_the_index_was_drawn_with(small_index, monkeypatch):
+    from services.render.server import load_config
+
+    built_with = load_config().renderer
+    assert small_index.camera_params["renderer"] == built_with
+    other = "raycast" if built_with != "raycast" else "pyrender"
+    monkeypatch.setenv("CLOUDSKETCH_RENDER_RENDERER", other)  # the render service now draws otherwise
+    drawer = LocalDrawer(small_index)
+    try:
+        drawer([(small_index.models[0].model_id, [small_index.view_camera((0.0, 0.0, 1.0))])])
+        assert drawer._renderer.name == built_with
+    finally:
+        drawer.close()
