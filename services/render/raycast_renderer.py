@@ -22,7 +22,7 @@ from services.core.camera import ORTHOGRAPHIC, Camera
 from services.core.limits import check
 
 from .renderer import MeshCache, Renderer, RenderResult
-from .surface import SHADINGS, SMOOTH_ANGLE_DEG, camera_normals, check_pose, normal_matrix, shade
+from .surface import SHADINGS, SMOOTH_ANGLE_DEG, camera_normals, check_pose, matmul_one_core, normal_matrix, shade
 
 MAX_SIDE = 8192
 BLOCK = 1 << 18  # rays cast at once: 7 MB of rays and about as much of answers, whatever the image size
@@ -115,7 +115,7 @@ class RaycastRenderer(Renderer):
         uv = np.empty((n, 2), dtype=np.float32) if want_uv else None
         for start in range(0, n, BLOCK):
             stop = min(n, start + BLOCK)
-            rays = self._rays(camera, start, stop) @ to_object
+            rays = matmul_one_core(self._rays(camera, start, stop), to_object)
             hit = scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
             t[start:stop] = hit["t_hit"].numpy()
             faces[start:stop] = hit["primitive_ids"].numpy()
