@@ -85,6 +85,7 @@ services:
       # temporary directory and renamed into place, which needs both on the same filesystem.
       CLOUDSKETCH_RETRIEVAL_INDEX_DIR: /data/index/current
       <<: *index-backend
+      CLOUDSKETCH_RENDER_RENDERER: raycast  # the render service's: the index records it
       CLOUDSKETCH_RENDER_PLATFORM: egl
       SEED_DEMO_MODELS: "1"  # an empty model store gets the demo's parametric models
     volumes:
@@ -129,9 +130,10 @@ services:
       CLOUDSKETCH_RENDER_HOST: 0.0.0.0
       CLOUDSKETCH_RENDER_PORT: "50051"
       CLOUDSKETCH_RENDER_MODEL_DIR: /data/models
-      # egl, not osmesa: Mesa's EGL (libegl-mesa0) renders headless on the CPU with no display,
-      # the same code uses a GPU when the container is given one, and it is faster than the
-      # OSMesa fallback. Set osmesa here only if EGL cannot start on your host.
+      # raycast: rays on the CPU (Open3D's Embree), no GL. Given a GPU, set pyrender: it draws
+      # through EGL on it (egl, not osmesa: OSMesa is pyrender's fallback only where EGL cannot
+      # start). Build the index with the same renderer.
+      CLOUDSKETCH_RENDER_RENDERER: raycast
       CLOUDSKETCH_RENDER_PLATFORM: egl
     volumes:
       - models:/data/models:ro

@@ -30,6 +30,7 @@ spec:
             # release `milvus`, deploy/README.md), shared by every replica.
             - {name: CLOUDSKETCH_RETRIEVAL_BACKEND, value: faiss-flat}
             - {name: CLOUDSKETCH_MILVUS_URI, value: "http://milvus:19530"}
+            - {name: CLOUDSKETCH_RENDER_RENDERER, value: raycast}  # pyrender on a GPU node
             - {name: CLOUDSKETCH_RENDER_PLATFORM, value: egl}
             - {name: SEED_DEMO_MODELS, value: "1"}
           resources:  # renders every model's views in this one process

@@ -38,6 +38,7 @@ spec:
             - {name: CLOUDSKETCH_RENDER_HOST, value: 0.0.0.0}
             - {name: CLOUDSKETCH_RENDER_PORT, value: "50051"}
             - {name: CLOUDSKETCH_RENDER_MODEL_DIR, value: /data/models}
+            - {name: CLOUDSKETCH_RENDER_RENDERER, value: raycast}  # pyrender on a GPU node
             - {name: CLOUDSKETCH_RENDER_PLATFORM, value: egl}
           startupProbe:
             exec: {command: ["python", "/app/deploy/healthcheck.py", "127.0.0.1:50051"]}

@@ -82,9 +82,10 @@ def test_a_side_beyond_the_driver_is_refused_and_rendering_goes_on(stub, render_
 
 
 def test_the_renderer_recovers_when_gl_fails_anyway(psb_dir, monkeypatch, channel_to):  # noqa: F811
-    # A driver that claims no size limit, and limits that let 20000 px through: GL itself fails.
+    # pyrender's GL path: a driver that claims no size limit, and limits that let 20000 px through,
+    # so GL itself fails.
     monkeypatch.setattr(pyrender_renderer, "_driver_max_side", lambda offscreen: None)
-    config = load_config(port=0, model_dir=psb_dir, limits=Limits(max_image_side=100_000))
+    config = load_config(port=0, model_dir=psb_dir, renderer="pyrender", limits=Limits(max_image_side=100_000))
     with running(RenderService(config)) as address:
         stub = render_pb2_grpc.RenderStub(channel_to(address))
         _renders(stub)
@@ -94,6 +95,16 @@ def test_the_renderer_recovers_when_gl_fails_anyway(psb_dir, monkeypatch, channe
         assert len(_contours(stub).strokes.polylines) >= 1
         sphere = formats.export_mesh(trimesh.creation.icosphere(3), "ply")
         _renders(stub, mesh_ref(sphere, "ply"))
+
+
+def test_the_raycast_renderers_own_maximum_bounds_the_service(psb_dir, channel_to):  # noqa: F811
+    # Limits that would let 20000 px through: the service lowers them to what its renderer draws.
+    config = load_config(port=0, model_dir=psb_dir, renderer="raycast", limits=Limits(max_image_side=100_000))
+    with running(RenderService(config)) as address:
+        stub = render_pb2_grpc.RenderStub(channel_to(address))
+        big = render_pb2.RenderViewsRequest(model=CHAIR, cameras=[_camera(20000, 800)])
+        refused(lambda: stub.RenderViews(big, timeout=60), STATUS_FOR_LIMITS, "20000", "max_image_side", within_s=5)
+        _renders(stub)
 
 
 # --- contour knobs -------------------------------------------------------------------------------
