@@ -1,8 +1,8 @@
 """A renderer without OpenGL: one ray per pixel through Open3D's RaycastingScene (Embree).
 
 Why: on a machine without a GPU, pyrender draws through Mesa's software rasteriser with 4x MSAA,
-about 25 ms a 256x256 view, half of an index build's time; a bounding-volume hierarchy built once
-per mesh answers the same view's 65k rays in a few milliseconds on one core.
+about 18 ms of CPU a 256x256 view, a third of an index build's time; a bounding-volume hierarchy
+built once per mesh answers the same view's 65k rays in about 4 ms on one core (7 ms the whole view).
 
 What a view gives is what the pyrender plugin's flat pass gives (services.render.pyrender_renderer):
 depth along the view axis, each covered pixel's face normal (trimesh's, rotated into camera space
@@ -24,7 +24,7 @@ from services.core.limits import check
 from .renderer import MeshCache, Renderer, RenderResult
 from .surface import SHADINGS, SMOOTH_ANGLE_DEG, camera_normals, check_pose, matmul_one_core, normal_matrix, shade
 
-MAX_SIDE = 8192
+MAX_SIDE = 4096  # the service's default limit too: a view's arrays are about 35 bytes a pixel, 0.6 GB here
 BLOCK = 1 << 18  # rays cast at once: 7 MB of rays and about as much of answers, whatever the image size
 
 
