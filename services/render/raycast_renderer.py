@@ -25,7 +25,10 @@ from .renderer import MeshCache, Renderer, RenderResult
 from .surface import SHADINGS, SMOOTH_ANGLE_DEG, camera_normals, check_pose, matmul_one_core, normal_matrix, shade
 
 MAX_SIDE = 4096  # the service's default limit too: a view's arrays are about 35 bytes a pixel, 0.6 GB here
-BLOCK = 1 << 18  # rays cast at once: 7 MB of rays and about as much of answers, whatever the image size
+# Rays cast at once. Open3D holds the GIL while it casts, so a block is about a millisecond's work:
+# the other threads of the process (the services of `cloudsketch up`) run between blocks.
+BLOCK = 1 << 14
+KEPT_RAYS = 1 << 18  # images up to this many pixels keep their camera-space rays (7 MB at most)
 
 
 @dataclass
@@ -96,26 +99,29 @@ class RaycastRenderer(Renderer):
             smooth=_corner_normals(mesh) if self.shading == "smooth" else None,
         )
 
-    def _rays(self, camera: Camera, start: int, stop: int) -> np.ndarray:
-        """Camera-space rays of pixels start..stop; a whole small image's are kept per camera shape."""
-        if stop - start < BLOCK and start == 0:
-            key = (camera.projection, camera.ortho_scale, camera.yfov_deg, camera.width, camera.height)
-            if key not in self._ray_cache:
-                if len(self._ray_cache) >= 8:
-                    self._ray_cache.clear()
-                self._ray_cache[key] = camera_rays(camera, np.arange(start, stop))
-            return self._ray_cache[key]
-        return camera_rays(camera, np.arange(start, stop))
+    def _camera_rays(self, camera: Camera) -> np.ndarray | None:
+        """A small image's camera-space rays, kept per camera shape; None for a large one (made per block)."""
+        n = camera.width * camera.height
+        if n > KEPT_RAYS:
+            return None
+        key = (camera.projection, camera.ortho_scale, camera.yfov_deg, camera.width, camera.height)
+        if key not in self._ray_cache:
+            if len(self._ray_cache) >= 8:
+                self._ray_cache.clear()
+            self._ray_cache[key] = camera_rays(camera, np.arange(n))
+        return self._ray_cache[key]
 
     def _cast(self, scene, camera: Camera, to_object: np.ndarray, want_uv: bool):
         """Every pixel's hit in BLOCKs of rays: t (N,) float32 (inf: none), face ids (N,), uvs or None."""
         n = camera.width * camera.height
+        kept = self._camera_rays(camera)
         t = np.empty(n, dtype=np.float32)
         faces = np.empty(n, dtype=np.uint32)
         uv = np.empty((n, 2), dtype=np.float32) if want_uv else None
         for start in range(0, n, BLOCK):
             stop = min(n, start + BLOCK)
-            rays = matmul_one_core(self._rays(camera, start, stop), to_object)
+            block = kept[start:stop] if kept is not None else camera_rays(camera, np.arange(start, stop))
+            rays = matmul_one_core(block, to_object)
             hit = scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
             t[start:stop] = hit["t_hit"].numpy()
             faces[start:stop] = hit["primitive_ids"].numpy()

@@ -49,6 +49,7 @@ def test_an_image_larger_than_a_block_is_the_same_cast_in_blocks(box, projection
     cam = Camera.from_direction([0.4, 0.7, 1.0], projection=projection, width=90, height=70)
     whole = RaycastRenderer(shading="smooth").render(box, cam)
     monkeypatch.setattr(raycast_renderer, "BLOCK", 1000)  # 90x70 pixels in 7 blocks
+    monkeypatch.setattr(raycast_renderer, "KEPT_RAYS", 100)  # and their rays made per block
     blocks = RaycastRenderer(shading="smooth").render(box, cam)
     for field in ("color", "depth", "normals"):
         assert np.array_equal(getattr(whole, field), getattr(blocks, field)), field
