@@ -28,7 +28,6 @@ import numpy as np
 import trimesh
 
 from services.core.camera import ORTHOGRAPHIC, Camera
-from services.core.limits import check
 
 from .egl_device import choose_egl_device
 from .renderer import MeshCache, Renderer, RenderFailed, RenderResult
@@ -283,9 +282,7 @@ class PyrenderRenderer(Renderer):
     def render(self, mesh, camera: Camera, pose: np.ndarray | None = None) -> RenderResult:
         if self._offscreen is None:
             raise RuntimeError("renderer is closed")
-        if self.max_image_side is not None:
-            for side in ("width", "height"):
-                check(f"camera.{side}", getattr(camera, side), self.max_image_side, "the GL driver's maximum")
+        self.check_image_side(camera, "the GL driver's maximum")
         pose = check_pose(pose)
         entry = self._cache.get(mesh)
         try:

@@ -19,7 +19,6 @@ import numpy as np
 import trimesh
 
 from services.core.camera import ORTHOGRAPHIC, Camera
-from services.core.limits import check
 
 from .renderer import MeshCache, Renderer, RenderResult
 from .surface import SHADINGS, SMOOTH_ANGLE_DEG, camera_normals, check_pose, matmul_one_core, normal_matrix, shade
@@ -132,8 +131,7 @@ class RaycastRenderer(Renderer):
     def render(self, mesh, camera: Camera, pose: np.ndarray | None = None) -> RenderResult:
         if self._closed:
             raise RuntimeError("renderer is closed")
-        for side in ("width", "height"):
-            check(f"camera.{side}", getattr(camera, side), MAX_SIDE, "the ray caster's maximum")
+        self.check_image_side(camera, "the ray caster's maximum")
         pose = check_pose(pose)
         entry = self._cache.get(mesh)
         # Camera space -> object space: the rays meet the untransformed mesh, and an affine map keeps t.

@@ -11,6 +11,7 @@ import numpy as np
 
 from services.core.camera import Camera
 from services.core.errors import ServiceError
+from services.core.limits import check
 
 
 class RenderFailed(ServiceError):
@@ -33,6 +34,13 @@ class Renderer(ABC):
 
     name: str = "abstract"
     max_image_side: int | None = None  # the largest width or height it can draw; None: no known bound
+
+    def check_image_side(self, camera: Camera, what: str) -> None:
+        """Refuses (LimitExceeded) a camera wider or taller than max_image_side, `what` naming the bound."""
+        if self.max_image_side is None:
+            return
+        for side in ("width", "height"):
+            check(f"camera.{side}", getattr(camera, side), self.max_image_side, what)
 
     @abstractmethod
     def render(self, mesh, camera: Camera, pose: np.ndarray | None = None) -> RenderResult:
