@@ -23,10 +23,13 @@ _SLOPE_FACTOR = 2.0  # a depth jump must exceed this multiple of the neighbourin
 
 
 def _axis_pairs(a: np.ndarray, axis: int):
-    """(first, second) views of all neighbouring pairs along `axis` (0: vertical, 1: horizontal)."""
+    """(first, second) views of all neighbouring pairs along the array's `axis` (an (H, W) image's
+    0: vertical, 1: horizontal; a planar (C, H, W) array's 1 and 2)."""
     if axis == 0:
         return a[:-1], a[1:]
-    return a[:, :-1], a[:, 1:]
+    if axis == 1:
+        return a[:, :-1], a[:, 1:]
+    return a[:, :, :-1], a[:, :, 1:]
 
 
 class _Marks:
@@ -87,25 +90,31 @@ def _depth_jumps(marks: _Marks, depth: np.ndarray, fg: np.ndarray, rel_threshold
 
 
 def _triples(a: np.ndarray, axis: int):
-    """(before, middle, after) views of all runs of three pixels along `axis`."""
+    """(before, middle, after) views of all runs of three pixels along the array's `axis` (as in
+    _axis_pairs)."""
     if axis == 0:
         return a[:-2], a[1:-1], a[2:]
-    return a[:, :-2], a[:, 1:-1], a[:, 2:]
+    if axis == 1:
+        return a[:, :-2], a[:, 1:-1], a[:, 2:]
+    return a[:, :, :-2], a[:, :, 1:-1], a[:, :, 2:]
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.einsum("...k,...k->...", a, b)
+    """Per-pixel dot products of planar (3, ...) normals."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def _creases(marks: _Marks, normals: np.ndarray, fg: np.ndarray, angle_deg: float) -> None:
     cos_max = np.cos(np.radians(angle_deg))
-    n = normals.astype(np.float32)
+    # Planar (3, H, W): the products run over contiguous rows (3x faster than einsum over the
+    # interleaved last axis, and the same sums in the same order).
+    n = np.ascontiguousarray(np.moveaxis(normals.astype(np.float32), -1, 0))
     for axis in (0, 1):
-        na, nb = _axis_pairs(n, axis)
+        na, nb = _axis_pairs(n, axis + 1)
         fa, fb = _axis_pairs(fg, axis)
         marks.pairs(axis, fa & fb & (_dot(na, nb) < cos_max))
         # Pixels two apart, across a middle pixel that MSAA may have blended.
-        n0, _, n2 = _triples(n, axis)
+        n0, _, n2 = _triples(n, axis + 1)
         f0, f1, f2 = _triples(fg, axis)
         marks.middles(axis, f0 & f1 & f2 & (_dot(n0, n2) < cos_max))
 

@@ -100,20 +100,26 @@ def fit_and_index(
     sample = fit_sample(len(models), fit_models)
     index = SketchIndex.create(descriptor, backend, view_set_name, camera_params)
     start = time.perf_counter()
-    _fit(descriptor, [models[p] for p in sample], [v.inputs for v in views_of(sample)])  # freed after it
+    # The sample's own vectors come out of the fit (galif-bof then quantises each view once).
+    vectors = _fit(descriptor, [models[p] for p in sample], [v.inputs for v in views_of(sample)])
+    encoded = dict(zip(sample, vectors, strict=False))  # none for a descriptor without local features
     fitted = time.perf_counter()
     if isinstance(descriptor, LocalFeatureDescriptor):
         encode = descriptor.encode_many
     else:
         encode = lambda drawings: np.stack([descriptor.compute(d) for d in drawings])  # noqa: E731
-    for m, v in zip(models, views_of(range(len(models))), strict=True):
-        index.add_encoded(m.model_id, m.category, m.source, encode(v.inputs), m.directions, m.faces, v.thumbnails)
+    # One zip, not enumerate over a zip: enumerate's tuple would keep a third model's inputs alive.
+    for i, m, v in zip(range(len(models)), models, views_of(range(len(models))), strict=True):
+        vectors = encoded.pop(i) if i in encoded else encode(v.inputs)
+        index.add_encoded(m.model_id, m.category, m.source, vectors, m.directions, m.faces, v.thumbnails)
     if timings is not None:
         timings.update(fit=fitted - start, encode=time.perf_counter() - fitted)
     return index
 
 
-def _fit(descriptor: Descriptor, models: Sequence[ModelDrawings], inputs: Sequence[Sequence]) -> None:
+def _fit(descriptor: Descriptor, models: Sequence[ModelDrawings], inputs: Sequence[Sequence]) -> list[np.ndarray]:
+    """Fit on these models' inputs; returns the vectors the fit made of each model's (none for a
+    descriptor without local features: it encodes each drawing afresh)."""
     flat = [x for per_model in inputs for x in per_model]
     # A descriptor that learns from the database's labels gets each drawing's category and model.
     labels = (
@@ -124,10 +130,11 @@ def _fit(descriptor: Descriptor, models: Sequence[ModelDrawings], inputs: Sequen
         if descriptor.uses_labels
         else {}
     )
-    if isinstance(descriptor, LocalFeatureDescriptor):
-        descriptor.fit_from_features(flat, **labels)
-    else:
+    if not isinstance(descriptor, LocalFeatureDescriptor):
         descriptor.fit(flat, **labels)
+        return []
+    vectors = descriptor.fit_encode(flat, **labels)
+    return np.split(vectors, np.cumsum([len(data) for data in inputs])[:-1])
 
 
 def index_from_drawings(

@@ -105,6 +105,14 @@ class LocalFeatureDescriptor(Descriptor):
     def encode_many(self, feature_arrays: Sequence) -> np.ndarray:
         """(n, dim) vectors of n drawings' local features."""
 
+    def fit_encode(
+        self, feature_arrays: Sequence, categories: Sequence[str] | None = None, model_ids: Sequence[str] | None = None
+    ) -> np.ndarray:
+        """fit_from_features, then encode_many of the same drawings (what the index build does with
+        the fit's sample); a descriptor that can share work between the two overrides it."""
+        self.fit_from_features(feature_arrays, categories, model_ids)
+        return self.encode_many(feature_arrays)
+
 
 def make_descriptor(name: str, **params) -> Descriptor:
     """The descriptor plugin `name`, configured with params, validated."""

@@ -194,12 +194,36 @@ class GalifBof(LocalFeatureDescriptor):
     def fit_from_features(self, feature_arrays: Sequence[np.ndarray]) -> None:
         """feature_arrays: one (n_i, feature_dim) array per database image (float or compact)."""
         counts = np.array([len(a) for a in feature_arrays], dtype=np.int64)
+        self._check_total(counts)
+        self._fit_vocabulary(feature_arrays, counts)
+        self.fit_idf(feature_arrays)
+
+    def fit_encode(self, feature_arrays: Sequence[np.ndarray], categories=None, model_ids=None) -> np.ndarray:
+        """fit_from_features, then encode_many of the same images, each image's local features
+        quantised once (for its document frequency and its vector): the same vectors for half the
+        quantising, which is most of the fit on a large database."""
+        counts = np.array([len(a) for a in feature_arrays], dtype=np.int64)
+        self._check_total(counts)
+        self._fit_vocabulary(feature_arrays, counts)
+        words = [np.unique(w, return_counts=True) for w in self._words_per_image(feature_arrays)]
+        df = np.zeros(self.vocab_size, dtype=np.int64)
+        for present, _ in words:
+            df[present] += 1
+        self._idf = idf_weights(df, len(feature_arrays))
+        out = np.zeros((len(words), self.vocab_size), dtype=np.float32)
+        for i, (present, freq) in enumerate(words):
+            out[i] = self._tfidf(present, freq)
+        return out
+
+    def _check_total(self, counts: np.ndarray) -> None:
         total = int(counts.sum())
         if total < self.vocab_size:
             raise ValueError(
                 f"galif-bof: {total} local features from {len(counts)} images are fewer "
                 f"than vocab_size={self.vocab_size}; use more drawings or a smaller vocabulary"
             )
+
+    def _fit_vocabulary(self, feature_arrays: Sequence[np.ndarray], counts: np.ndarray) -> None:
         sample = self._sample(feature_arrays, counts)
         per_centroid = max(256, len(sample) // self.vocab_size)  # faiss must not subsample again
         kmeans = faiss.Kmeans(
@@ -211,7 +235,6 @@ class GalifBof(LocalFeatureDescriptor):
         )
         kmeans.train(sample)
         self.set_vocabulary(kmeans.centroids)
-        self.fit_idf(feature_arrays)
 
     def fit_idf(self, feature_arrays: Sequence[np.ndarray]) -> None:
         """Learn idf over the database images' local features, with the current vocabulary."""
@@ -282,6 +305,11 @@ class GalifBof(LocalFeatureDescriptor):
         for i, words in enumerate(self._words_per_image(feature_arrays)):
             out[i] = tfidf_vector(np.bincount(words, minlength=self.vocab_size), self._idf)
         return out
+
+    def _tfidf(self, present: np.ndarray, freq: np.ndarray) -> np.ndarray:
+        counts = np.zeros(self.vocab_size, dtype=np.int64)
+        counts[present] = freq
+        return tfidf_vector(counts, self._idf)
 
     def compute(self, image: np.ndarray) -> np.ndarray:
         if not self.fitted:

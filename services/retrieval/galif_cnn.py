@@ -78,11 +78,24 @@ class GalifCnn(LocalFeatureDescriptor):
         self.galif.fit_from_features([f[0] for f in feature_arrays])
         self.cnn.fit_from_features([f[1] for f in feature_arrays], categories, model_ids)
 
+    def fit_encode(
+        self,
+        feature_arrays: Sequence[tuple],
+        categories: Sequence[str] | None = None,
+        model_ids: Sequence[str] | None = None,
+    ) -> np.ndarray:
+        g = self.galif.fit_encode([f[0] for f in feature_arrays])
+        c = self.cnn.fit_encode([f[1] for f in feature_arrays], categories, model_ids)
+        return self._join(g, c)
+
     def encode_many(self, feature_arrays: Sequence[tuple]) -> np.ndarray:
         g = self.galif.encode_many([f[0] for f in feature_arrays])
         c = self.cnn.encode_many([f[1] for f in feature_arrays])
+        return self._join(g, c)
+
+    def _join(self, galif: np.ndarray, cnn: np.ndarray) -> np.ndarray:
         w = self.galif_weight
-        return np.hstack([np.sqrt(w) * g, np.sqrt(1 - w) * c]).astype(np.float32)
+        return np.hstack([np.sqrt(w) * galif, np.sqrt(1 - w) * cnn]).astype(np.float32)
 
     def compute(self, image: np.ndarray) -> np.ndarray:
         return self.compute_many([image])[0]

@@ -104,6 +104,20 @@ def test_fit_from_features_matches_fit(fitted):
     np.testing.assert_allclose(other.encode_many(feats)[3], other.compute(drawings[3]), atol=0.02)
 
 
+def test_fit_encode_is_fit_then_encode_many():
+    """The index build's fit_encode quantises each drawing once: the same state and vectors."""
+    drawings = [v for s in SHAPES for v in views_of(s)]
+    feats = [compact_features(GalifBof().local_features(img)) for img in drawings]
+    apart, together = GalifBof(vocab_size=32), GalifBof(vocab_size=32)
+    apart.fit_from_features(feats)
+    vectors = together.fit_encode(feats)
+    np.testing.assert_array_equal(together._vocab, apart._vocab)
+    np.testing.assert_array_equal(together._idf, apart._idf)
+    np.testing.assert_array_equal(vectors, apart.encode_many(feats))
+    with pytest.raises(ValueError, match="fewer than vocab_size=5000"):
+        GalifBof(vocab_size=5000, train_samples=5000).fit_encode(feats[:1])
+
+
 def test_compact_features_are_close():
     f = GalifBof(vocab_size=64).local_features(draw("triangle"))
     c = compact_features(f)

@@ -37,6 +37,17 @@ def test_vector_is_both_parts_weighted(index):
     assert float(v @ d.compute(other)) == pytest.approx(expected, abs=1e-5)
 
 
+def test_the_builds_vectors_are_the_fitted_descriptors(index):
+    """The build takes the fit's own vectors (fit_encode): they are what encoding gives afterwards."""
+    d = index.descriptor
+    models = _models()
+    stored = index.backend._index.reconstruct_n(0, index.view_count)
+    rows = np.cumsum([0] + [len(m.drawings) for m in models])
+    for m, start, stop in zip(models, rows[:-1], rows[1:], strict=True):
+        again = d.encode_many([d.compact(d.local_features(x)) for x in m.drawings])
+        np.testing.assert_allclose(stored[start:stop], again, atol=1e-6)
+
+
 def test_compute_many_is_compute_in_one_batch(index):
     d = index.descriptor
     images = [draw(s, width=w) for s in SHAPES for w in (1, 4)]
