@@ -29,6 +29,7 @@ import resource
 import shutil
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -42,12 +43,16 @@ BACKENDS = ("faiss-flat", "faiss-hnsw", "faiss-ivfpq", "milvus")
 CHUNK_MODELS = 256
 HNSW_KEYS = ("hnsw_m", "hnsw_ef_construction", "hnsw_ef_search", "hnsw_storage", "train_size")
 IVFPQ_KEYS = ("ivf_nlist", "ivf_nprobe", "pq_m", "refine", "refine_factor", "train_size")
-MILVUS_KEYS = ("index_type", "hnsw_m", "ef_construction", "ef", "nlist", "nprobe")
+MILVUS_KEYS = ("index_type", "consistency", "hnsw_m", "ef_construction", "ef", "nlist", "nprobe")
 
 
-def _rss() -> int:
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+def _rss(pids: Sequence[int] = ()) -> int:
+    """Resident bytes of this process, or of the given processes together (a server's)."""
+    total = 0
+    for pid in pids or ["self"]:
+        with open(f"/proc/{pid}/statm") as f:
+            total += int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    return total
 
 
 # --- the database ---------------------------------------------------------------------------------
@@ -110,7 +115,18 @@ def _top_models(rows: np.ndarray, owners: np.ndarray) -> list[int]:
     return [int(found[i]) for i in sorted(first)][:K_MODELS]
 
 
-def run_backend(name: str, path: str, dim: int, owners: np.ndarray, queries: np.ndarray, truth: np.ndarray, work: str):
+def run_backend(
+    name: str,
+    path: str,
+    dim: int,
+    owners: np.ndarray,
+    queries: np.ndarray,
+    truth: np.ndarray,
+    work: str,
+    server_pids: Sequence[int] = (),
+):
+    """server_pids: the processes that hold the backend's data when it is a server (Milvus
+    standalone): their resident memory is the backend's, not this client's."""
     import faiss
 
     from services.retrieval.backend import StoredModel, make_backend
@@ -121,7 +137,7 @@ def run_backend(name: str, path: str, dim: int, owners: np.ndarray, queries: np.
     if name == "milvus" and not config.milvus.uri:  # embedded Milvus Lite, in this process
         config = dataclasses.replace(config, milvus=dataclasses.replace(config.milvus, uri=f"{work}/lite.db"))
     n_models, total = int(owners.max()) + 1, len(owners)
-    rss0 = _rss()
+    rss0 = _rss(server_pids)
     start = time.perf_counter()
     backend = make_backend(name, dim, config)
     for first in range(0, n_models, CHUNK_MODELS):
@@ -130,7 +146,7 @@ def run_backend(name: str, path: str, dim: int, owners: np.ndarray, queries: np.
             backend.add(v, StoredModel(entry, np.tile([[0.0, 0.0, 1.0]], (len(v), 1))))
     backend.save(Path(work) / "saved")  # as the index build ends (a trained backend trains on what it holds)
     build_s = time.perf_counter() - start
-    memory = _rss() - rss0
+    memory = _rss(server_pids) - rss0
     faiss.omp_set_num_threads(1)  # as the retrieval service searches (search_threads = 1)
     latencies, recalls = [], []
     for warm in queries[:5]:
@@ -159,6 +175,7 @@ def run_backend(name: str, path: str, dim: int, owners: np.ndarray, queries: np.
         "memory_mb": memory / 2**20,
         "memory_gb_per_million_views": memory / 2**30 * 1e6 / total,
         "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+        "memory_of": "server processes" if server_pids else "the backend's process",
         # what a local backend holds, as it saves it (a shared one saves only its row order)
         "saved_gb_per_million_views": (Path(work) / "saved").stat().st_size / 2**30 * 1e6 / total,
         "settings": {} if name == "faiss-flat" else settings[name.split("-")[0]],
@@ -175,7 +192,14 @@ def query_vectors(index, count: int, seed: int = 0) -> np.ndarray:
 
 
 def run(
-    index_dir: Path, sizes, backends, n_queries: int, work: Path, json_path: Path | None = None, command: str = ""
+    index_dir: Path,
+    sizes,
+    backends,
+    n_queries: int,
+    work: Path,
+    json_path: Path | None = None,
+    command: str = "",
+    server_pids: Sequence[int] = (),
 ) -> dict:
     vectors, owners0, index = base_vectors(index_dir)
     queries = query_vectors(index, n_queries)
@@ -206,7 +230,8 @@ def run(
             lite.mkdir()
             ctx = multiprocessing.get_context("spawn")
             with concurrent.futures.ProcessPoolExecutor(1, mp_context=ctx) as pool:
-                row = pool.submit(run_backend, name, str(path), dim, owners, queries, truth, str(lite)).result()
+                pids = server_pids if name == "milvus" else ()
+                row = pool.submit(run_backend, name, str(path), dim, owners, queries, truth, str(lite), pids).result()
             shutil.rmtree(lite, ignore_errors=True)
             print(json.dumps(row), flush=True)
             result["runs"].append(row)
@@ -231,12 +256,20 @@ def _targets(rows: list[dict]) -> list[str]:
             if (r[key] < bound if key == "recall_at_10" else r[key] > bound)
         ]
         verdict = "meets every target" if not missed else "misses " + ", ".join(missed)
-        out.append(f"- {r['backend']} at {largest:,} views {verdict}")
-    measured = {r["backend"] for r in rows if r["views"] == largest}
-    for name in sorted({r["backend"] for r in rows} - measured):
+        out.append(f"- {_label(r)} at {largest:,} views {verdict}")
+    measured = {_label(r) for r in rows if r["views"] == largest}
+    for name in sorted({_label(r) for r in rows} - measured):
         out.append(f"- {name}: not run at {largest:,} views")
     targets = ", ".join(f"{k} {'>=' if k == 'recall_at_10' else '<='} {v}" for k, v in TARGETS.items())
     return [f"Targets ({targets}):", *out]
+
+
+def _label(row: dict) -> str:
+    """The backend, and for milvus its index type and consistency (rows before that setting: Strong)."""
+    if row["backend"] != "milvus":
+        return row["backend"]
+    values = row.get("settings", {})
+    return f"milvus ({values.get('index_type', '?')}, {values.get('consistency', 'Strong')})"
 
 
 def _saved(row: dict) -> str:
@@ -261,22 +294,25 @@ def markdown(results: list[dict]) -> str:
         "the share of each query's 10 best models (exact cosine) among the backend's 10; latency: the",
         "index's search for 10 models (256 rows, widened until 10 whole models), one query at a time on",
         "one thread; memory: the resident memory the backend's process grew by (allocator slack",
-        "included), and the size of the index the backend saves (what a FAISS index holds), per million views.",
+        "included; a Milvus server's processes, --server-pids, for milvus on a server), and the size of the",
+        "index the backend saves (what a FAISS index holds), per million views.",
         "",
         "| views | backend | recall@10 | p50 ms | p99 ms | build s | GB / 1M views, resident | GB / 1M views, saved |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in (row for result in results for row in result["runs"]):
         lines.append(
-            f"| {r['views']:,} | {r['backend']} | {r['recall_at_10']:.3f} | {r['p50_ms']:.1f} | {r['p99_ms']:.1f} "
+            f"| {r['views']:,} | {_label(r)} | {r['recall_at_10']:.3f} | {r['p50_ms']:.1f} | {r['p99_ms']:.1f} "
             f"| {r['build_s']:.0f} | {r['memory_gb_per_million_views']:.2f} | {_saved(r)} |"
         )
     lines += ["", *_targets([row for result in results for row in result["runs"]])]
-    settings = {r["backend"]: r["settings"] for result in results for r in result["runs"] if r["settings"]}
+    settings = {_label(r): r for result in results for r in result["runs"] if r["settings"]}
     lines += ["", "Settings (services/retrieval/backend_config.py defaults unless CLOUDSKETCH_CONFIG said else):"]
-    for name, values in sorted(settings.items()):
+    for label, r in sorted(settings.items()):
+        name, values = r["backend"], r["settings"]
         keys = MILVUS_KEYS if name == "milvus" else HNSW_KEYS if name == "faiss-hnsw" else IVFPQ_KEYS
-        lines.append(f"- {name}: " + ", ".join(f"{k} = {values[k]!r}" for k in keys if k in values))
+        where = f" (memory: {r['memory_of']})" if "memory_of" in r else ""
+        lines.append(f"- {label}{where}: " + ", ".join(f"{k} = {values[k]!r}" for k in keys if k in values))
     return "\n".join(lines)
 
 
@@ -290,6 +326,13 @@ def main(argv=None) -> int:
     p.add_argument("--json", type=Path, default=Path("bench/results/scale_bench.json"))
     p.add_argument("--out", type=Path, default=None, help="write the table into this BENCHMARKS.md")
     p.add_argument("--report", type=Path, nargs="+", default=None, help="no run: the table of these results' files")
+    p.add_argument(
+        "--server-pids",
+        type=int,
+        nargs="+",
+        default=[],
+        help="with [milvus] uri set: the Milvus server's processes, whose resident memory is the backend's",
+    )
     a = p.parse_args(argv)
     if a.report:
         results = [json.loads(path.read_text()) for path in a.report]
@@ -297,7 +340,7 @@ def main(argv=None) -> int:
         p.error("--index DIR (or --report FILE ...) is needed")
     else:
         command = "python -m bench.scale_bench " + " ".join(argv if argv is not None else sys.argv[1:])
-        results = [run(a.index, a.sizes, a.backends, a.queries, a.work, a.json, command)]
+        results = [run(a.index, a.sizes, a.backends, a.queries, a.work, a.json, command, a.server_pids)]
     if a.out:
         write_section(a.out, "scale-bench", markdown(results))
     print(markdown(results))

@@ -44,6 +44,9 @@ class FaissConfig:
             raise ValueError(f"[faiss] refine must be one of {', '.join(REFINES)}, got {self.refine!r}")
 
 
+CONSISTENCY_LEVELS = ("Strong", "Bounded", "Session", "Eventually")  # Milvus' own names
+
+
 @dataclass(frozen=True)
 class MilvusConfig:
     # Where the collection is: a server ("http://milvus:19530"), or a Milvus Lite data directory
@@ -66,8 +69,16 @@ class MilvusConfig:
     nprobe: int = 32
     pq_m: int = 0  # IVF_PQ's sub-quantisers (0: one per 8 dimensions)
     timeout_s: float = 30.0  # for each call to Milvus
+    # What searches and the catch-up's count wait for. Strong: every view any replica added is seen
+    # at once, but a Milvus 2.3 server answers only at its next time tick (about 190 ms a search on a
+    # standalone, BENCHMARKS.md); Bounded: answered at once (about 11 ms), but another replica's new
+    # models may take the server's graceful time (5 s by default) to be found; also Session, Eventually.
+    consistency: str = "Strong"
 
     def __post_init__(self):
+        if self.consistency not in CONSISTENCY_LEVELS:
+            levels = ", ".join(CONSISTENCY_LEVELS)
+            raise ValueError(f"[milvus] consistency must be one of {levels}, got {self.consistency!r}")
         for name in ("hnsw_m", "ef_construction", "ef", "nlist", "nprobe"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"[milvus] {name} must be >= 1, got {getattr(self, name)!r}")

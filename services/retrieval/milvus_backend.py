@@ -139,7 +139,9 @@ class MilvusBackend(IndexBackend):
         return {"metric_type": "IP", "params": {}}
 
     def _count(self) -> int:
-        rows = self._connect().query(self.collection, output_fields=["count(*)"])
+        rows = self._connect().query(
+            self.collection, output_fields=["count(*)"], consistency_level=self.settings.consistency
+        )
         return int(rows[0]["count(*)"])
 
     # --- the interface ------------------------------------------------------------------------
@@ -195,10 +197,12 @@ class MilvusBackend(IndexBackend):
                 limit=limit,
                 output_fields=["view"],
                 search_params=self._search_params(limit),
+                consistency_level=self.settings.consistency,
             )
         sorted_pks, rows_of = self._sorted()
         for i, hits in enumerate(found):
-            pks = np.array([h["pk"] for h in hits], dtype=np.int64)
+            # Hit.id: the key whatever the server calls it (a 2.3 server names no primary field: "id")
+            pks = np.array([h.id for h in hits], dtype=np.int64)
             dist = np.array([h["distance"] for h in hits], dtype=np.float32)
             at = np.clip(np.searchsorted(sorted_pks, pks), 0, len(sorted_pks) - 1)
             known = sorted_pks[at] == pks  # views added elsewhere since the last catch-up wait for it

@@ -48,6 +48,7 @@ def _milvus(tmp_path, **kw) -> RetrievalConfig:
         (FaissConfig, "refine", "fp8", "refine must be one of"),
         (MilvusConfig, "ef", 0, "ef must be >= 1"),
         (MilvusConfig, "timeout_s", 0.0, "timeout_s must be > 0"),
+        (MilvusConfig, "consistency", "strong", "consistency must be one of Strong, Bounded"),
     ],
 )
 def test_bad_settings_are_refused_naming_the_field(cls, field, value, message):
@@ -89,6 +90,16 @@ def test_milvus_wants_each_model_whole_and_at_most_its_view_limit(tmp_path):
     with pytest.raises(ValueError, match="already in collection"):
         b.add(_unit(2, seed=1), _model())
     assert b.ntotal == 2
+
+
+@pytest.mark.parametrize("level", ["Strong", "Bounded", "Session", "Eventually"])
+def test_each_consistency_level_searches_and_counts_through_milvus(tmp_path, level):
+    b = MilvusBackend(8, _milvus(tmp_path, consistency=level))
+    vectors = _unit(2)
+    b.add(vectors, _model())
+    scores, rows = b.search(vectors[1:], 2)
+    assert rows[0, 0] == 1 and scores[0, 0] == pytest.approx(1.0, abs=1e-5)
+    assert b._count() == 2 and b.added_elsewhere() == []
 
 
 def test_a_new_index_refuses_a_collection_that_holds_another_ones_views(tmp_path):
