@@ -69,11 +69,12 @@ class MilvusConfig:
     nprobe: int = 32
     pq_m: int = 0  # IVF_PQ's sub-quantisers (0: one per 8 dimensions)
     timeout_s: float = 30.0  # for each call to Milvus
-    # What searches and the catch-up's count wait for. Strong: every view any replica added is seen
-    # at once, but a Milvus 2.3 server answers only at its next time tick (about 190 ms a search on a
-    # standalone, BENCHMARKS.md); Bounded: answered at once (about 11 ms), but another replica's new
-    # models may take the server's graceful time (5 s by default) to be found; also Session, Eventually.
-    consistency: str = "Strong"
+    # What searches and the catch-up's queries wait for (Milvus' consistency levels). Session: this
+    # replica's own additions at once, another's as soon as the server has them (found within 0.4 s
+    # after the other's add on a 2.3 standalone, BENCHMARKS.md), a search in about 11 ms; Strong:
+    # every replica's additions guaranteed, but a 2.3 server answers only at its next time tick
+    # (about 190 ms a search and each catch-up query); Bounded, Eventually: no wait at all.
+    consistency: str = "Session"
 
     def __post_init__(self):
         if self.consistency not in CONSISTENCY_LEVELS:

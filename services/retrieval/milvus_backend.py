@@ -220,12 +220,14 @@ class MilvusBackend(IndexBackend):
         if self._count() == len(self._pks):
             return []
         client = self._connect()
-        listed = _all_rows(client, self.collection, "view == 0", ["model_id"])
+        # At the count's consistency: the rows it counted are visible to these queries too.
+        level = self.settings.consistency
+        listed = _all_rows(client, self.collection, "view == 0", ["model_id"], level)
         new = sorted({r["model_id"] for r in listed} - self._models)
         out = []
         for start in range(0, len(new), 64):
             batch = new[start : start + 64]
-            rows = _all_rows(client, self.collection, f"model_id in {json.dumps(batch)}", CATALOG_FIELDS)
+            rows = _all_rows(client, self.collection, f"model_id in {json.dumps(batch)}", CATALOG_FIELDS, level)
             by_model: dict[str, list[dict]] = {}
             for r in rows:
                 by_model.setdefault(r["model_id"], []).append(r)
@@ -306,16 +308,24 @@ def _unavailable(backend: MilvusBackend):
         raise Unavailable(f"milvus at {backend.uri} ({backend.collection}): {exc}") from exc
 
 
-def _all_rows(client, collection: str, expr: str, fields: list[str], lo: int = 0, hi: int = KEY_END) -> list[dict]:
+def _all_rows(
+    client, collection: str, expr: str, fields: list[str], consistency: str, lo: int = 0, hi: int = KEY_END
+) -> list[dict]:
     """Every row matching expr with a key in [lo, hi): one query while they are fewer than a query
     returns, else each half of the key range (keys are hashes, spread evenly)."""
     rows = client.query(
-        collection, filter=f"({expr}) and pk >= {lo} and pk < {hi}", output_fields=fields, limit=MAX_TOPK
+        collection,
+        filter=f"({expr}) and pk >= {lo} and pk < {hi}",
+        output_fields=fields,
+        limit=MAX_TOPK,
+        consistency_level=consistency,
     )
     if len(rows) < MAX_TOPK or hi - lo <= 1:
         return rows
     mid = (lo + hi) // 2
-    return _all_rows(client, collection, expr, fields, lo, mid) + _all_rows(client, collection, expr, fields, mid, hi)
+    return _all_rows(client, collection, expr, fields, consistency, lo, mid) + _all_rows(
+        client, collection, expr, fields, consistency, mid, hi
+    )
 
 
 def _rows_by_key(client, collection: str, pks: np.ndarray) -> list[tuple[str, list[int]]]:
