@@ -101,8 +101,8 @@ def fit_and_index(
     index = SketchIndex.create(descriptor, backend, view_set_name, camera_params)
     start = time.perf_counter()
     # The sample's own vectors come out of the fit (galif-bof then quantises each view once).
-    vectors = _fit(descriptor, [models[p] for p in sample], [v.inputs for v in views_of(sample)])
-    encoded = dict(zip(sample, vectors, strict=False))  # none for a descriptor without local features
+    fitted_vectors = _fit(descriptor, [models[p] for p in sample], [v.inputs for v in views_of(sample)])
+    encoded = dict(zip(sample, fitted_vectors, strict=False))  # none for a descriptor without local features
     fitted = time.perf_counter()
     if isinstance(descriptor, LocalFeatureDescriptor):
         encode = descriptor.encode_many

@@ -109,8 +109,10 @@ class LocalFeatureDescriptor(Descriptor):
         self, feature_arrays: Sequence, categories: Sequence[str] | None = None, model_ids: Sequence[str] | None = None
     ) -> np.ndarray:
         """fit_from_features, then encode_many of the same drawings (what the index build does with
-        the fit's sample); a descriptor that can share work between the two overrides it."""
-        self.fit_from_features(feature_arrays, categories, model_ids)
+        the fit's sample); a descriptor that can share work between the two overrides it. Labels are
+        passed on only when given (the build gives them to a descriptor that uses_labels)."""
+        given = {"categories": categories, "model_ids": model_ids}
+        self.fit_from_features(feature_arrays, **{k: v for k, v in given.items() if v is not None})
         return self.encode_many(feature_arrays)
 
 

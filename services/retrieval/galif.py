@@ -8,7 +8,7 @@ of its visual words (tf = 1 + ln f, idf = ln(1 + N / f_t)), L2-normalised.
 
 The build computes local features once per database drawing:
     feats = [d.local_features(img) for img in drawings]   # or compact_features(...) to save RAM
-    d.fit_from_features(feats); vectors = d.encode_many(feats)
+    vectors = d.fit_encode(feats)   # = d.fit_from_features(feats); d.encode_many(feats), quantising once
 """
 
 from __future__ import annotations

@@ -62,6 +62,13 @@ def test_whitening_is_learnt_and_changes_the_space(whitened):
     assert max(refs, key=lambda k: float(refs[k] @ q)) == "triangle"
 
 
+def test_fit_encode_is_fit_then_encode_many_without_labels(whitened):
+    """The index build's path for a descriptor that takes no labels (fit_from_features(features))."""
+    d = GalifGrid(grids=(2, 4), orientations=4, pca_dim=8)
+    feats = [d.local_features(img) for img in _drawings()]
+    np.testing.assert_allclose(d.fit_encode(feats), whitened.encode_many(feats), atol=1e-5)
+
+
 def test_unfitted_whitening_refuses_to_encode():
     with pytest.raises(RuntimeError, match="not fitted"):
         GalifGrid(pca_dim=8).compute(draw("circle"))
