@@ -71,7 +71,7 @@ class MilvusConfig:
     timeout_s: float = 30.0  # for each call to Milvus
     # What searches and the catch-up's queries wait for (Milvus' consistency levels). Session: this
     # replica's own additions at once, another's as soon as the server has them (found within 0.4 s
-    # after the other's add on a 2.3 standalone, BENCHMARKS.md), a search in about 11 ms; Strong:
+    # after the other's add on a 2.3 standalone, BENCHMARKS.md), a search in about 13 ms; Strong:
     # every replica's additions guaranteed, but a 2.3 server answers only at its next time tick
     # (about 190 ms a search and each catch-up query); Bounded, Eventually: no wait at all.
     consistency: str = "Session"
