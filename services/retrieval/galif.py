@@ -205,15 +205,9 @@ class GalifBof(LocalFeatureDescriptor):
         counts = np.array([len(a) for a in feature_arrays], dtype=np.int64)
         self._check_total(counts)
         self._fit_vocabulary(feature_arrays, counts)
-        words = [np.unique(w, return_counts=True) for w in self._words_per_image(feature_arrays)]
-        df = np.zeros(self.vocab_size, dtype=np.int64)
-        for present, _ in words:
-            df[present] += 1
-        self._idf = idf_weights(df, len(feature_arrays))
-        out = np.zeros((len(words), self.vocab_size), dtype=np.float32)
-        for i, (present, freq) in enumerate(words):
-            out[i] = self._tfidf(present, freq)
-        return out
+        words = list(self._word_counts(feature_arrays))
+        self._idf = idf_weights(self._df(words), len(feature_arrays))
+        return self._tfidf_rows(words, len(words))
 
     def _check_total(self, counts: np.ndarray) -> None:
         total = int(counts.sum())
@@ -256,10 +250,18 @@ class GalifBof(LocalFeatureDescriptor):
 
     def document_frequency(self, feature_arrays: Sequence[np.ndarray]) -> np.ndarray:
         """(vocab_size,) number of images holding each visual word."""
+        return self._df(self._word_counts(feature_arrays))
+
+    def _df(self, word_counts) -> np.ndarray:
         df = np.zeros(self.vocab_size, dtype=np.int64)
-        for words in self._words_per_image(feature_arrays):
-            df[np.unique(words)] += 1
+        for present, _ in word_counts:
+            df[present] += 1
         return df
+
+    def _word_counts(self, feature_arrays: Sequence[np.ndarray]):
+        """Yield each image's visual words that occur and how often (np.unique's two arrays)."""
+        for words in self._words_per_image(feature_arrays):
+            yield np.unique(words, return_counts=True)
 
     def _words_per_image(self, feature_arrays: Sequence[np.ndarray]):
         """Yield each image's visual words, quantising many images per faiss call."""
@@ -301,15 +303,16 @@ class GalifBof(LocalFeatureDescriptor):
 
     def encode_many(self, feature_arrays: Sequence[np.ndarray]) -> np.ndarray:
         """(N, dim) vectors for N images' local features, quantised in large batches."""
-        out = np.zeros((len(feature_arrays), self.vocab_size), dtype=np.float32)
-        for i, words in enumerate(self._words_per_image(feature_arrays)):
-            out[i] = tfidf_vector(np.bincount(words, minlength=self.vocab_size), self._idf)
-        return out
+        return self._tfidf_rows(self._word_counts(feature_arrays), len(feature_arrays))
 
-    def _tfidf(self, present: np.ndarray, freq: np.ndarray) -> np.ndarray:
-        counts = np.zeros(self.vocab_size, dtype=np.int64)
-        counts[present] = freq
-        return tfidf_vector(counts, self._idf)
+    def _tfidf_rows(self, word_counts, n: int) -> np.ndarray:
+        """(n, dim) tf-idf vectors of n images' (words, counts)."""
+        out = np.zeros((n, self.vocab_size), dtype=np.float32)
+        for i, (present, freq) in enumerate(word_counts):
+            counts = np.zeros(self.vocab_size, dtype=np.int64)
+            counts[present] = freq
+            out[i] = tfidf_vector(counts, self._idf)
+        return out
 
     def compute(self, image: np.ndarray) -> np.ndarray:
         if not self.fitted:
