@@ -46,13 +46,15 @@ def framed(shaded: np.ndarray, lines: np.ndarray, size: int) -> np.ndarray:
     out = np.full(gray.shape, 255.0, dtype=np.float32)
     out[model] = stretched
     out[ink] = np.minimum(out[ink], LINE_GRAY)
-    ys, xs = np.nonzero(model | ink)
-    (y0, y1), (x0, x1) = (ys.min(), ys.max() + 1), (xs.min(), xs.max() + 1)
+    shown = model | ink
+    ys, xs = np.flatnonzero(shown.any(axis=1)), np.flatnonzero(shown.any(axis=0))
+    (y0, y1), (x0, x1) = (ys[0], ys[-1] + 1), (xs[0], xs[-1] + 1)
     side = int(np.ceil(max(y1 - y0, x1 - x0) * (1 + 2 * MARGIN)))
     top, left = (y0 + y1 - side) // 2, (x0 + x1 - side) // 2
-    pad = side  # the crop may reach past the render's edge: white there
-    padded = cv2.copyMakeBorder(out, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=255.0)
-    crop = padded[top + pad : top + pad + side, left + pad : left + pad + side]
+    # The square may reach past the render's edge: white there.
+    crop = np.full((side, side), 255.0, dtype=np.float32)
+    (r0, r1), (c0, c1) = (max(top, 0), min(top + side, gray.shape[0])), (max(left, 0), min(left + side, gray.shape[1]))
+    crop[r0 - top : r1 - top, c0 - left : c1 - left] = out[r0:r1, c0:c1]
     small = cv2.resize(crop, (size, size), interpolation=cv2.INTER_AREA)
     return np.clip(np.rint(small), 0, 255).astype(np.uint8)
 

@@ -148,20 +148,41 @@ def line_drawing(
     if line_width < 1:
         raise ValueError(f"line_width must be >= 1 px, got {line_width}")
     fg = result.depth > 0
+    out = np.full(fg.shape, 255, dtype=np.uint8)
+    # Every test is between pixels a step or two apart, so the lines of the model's box, with a
+    # border wider than a line, are the whole image's (the rest is background, where none is drawn).
+    box = _box(fg, line_width + 3)
+    if box is None:
+        return out
+    depth, normals, fg = result.depth[box], result.normals[box], fg[box]
     both = line_width >= 2
     outline = _Marks(fg.shape, both)
     _silhouette(outline, fg)
     lines = outline.lines
     if mode == "contours+creases":
         inner = _Marks(fg.shape, both)
-        _depth_jumps(inner, result.depth, fg, depth_threshold)
-        _creases(inner, result.normals, fg, crease_angle_deg)
+        _depth_jumps(inner, depth, fg, depth_threshold)
+        _creases(inner, normals, fg, crease_angle_deg)
         lines = lines | _drop_specks(inner.lines, min_length)
     lines = lines.astype(np.uint8)
     if line_width > 2:  # the two-pixel line grows by line_width - 2
         k = line_width - 1
         lines = cv2.dilate(lines, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
-    return np.where(lines > 0, 0, 255).astype(np.uint8)
+    out[box] = np.where(lines > 0, 0, 255)
+    return out
+
+
+def _box(mask: np.ndarray, border: int) -> tuple[slice, slice] | None:
+    """The slices of the mask's true pixels' bounding box grown by `border` (within the image); None if none."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(mask.any(axis=0))
+    h, w = mask.shape
+    return (
+        slice(max(rows[0] - border, 0), min(rows[-1] + 1 + border, h)),
+        slice(max(cols[0] - border, 0), min(cols[-1] + 1 + border, w)),
+    )
 
 
 def draw(renderer, mesh, camera, pose=None, mode: str = "contours+creases", **kwargs) -> np.ndarray:

@@ -6,7 +6,9 @@ built once per mesh answers the same view's 65k rays in about 4 ms on one core (
 
 What a view gives is what the pyrender plugin's flat pass gives (services.render.pyrender_renderer):
 depth along the view axis, each covered pixel's face normal (trimesh's, rotated into camera space
-and turned towards the eye) and the same Lambert shading of those normals. One ray per pixel means
+and turned towards the eye) and the same Lambert shading of those normals. Rays are cast only for
+the pixels of the box around the mesh's projected convex hull (the rest miss; a database view's
+model covers about half its frame). One ray per pixel means
 no multisampling: coverage is 0 or 1, so edges are not blended. shading="smooth" interpolates the
 vertex normals of the mesh split along sharp edges, as pyrender's smooth pass does.
 """
@@ -17,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
+from scipy.spatial import ConvexHull, QhullError
 
 from services.core.camera import ORTHOGRAPHIC, Camera
 
@@ -35,6 +38,7 @@ class _Scene:
     scene: object  # open3d RaycastingScene
     face_normals: np.ndarray  # (F, 3) float32, trimesh's
     smooth: np.ndarray | None  # (F, 3, 3) float32 corner normals, or None
+    hull: np.ndarray  # (K, 3) float64: the vertices of the mesh's convex hull (all vertices if it has none)
 
 
 def camera_rays(camera: Camera, flat: np.ndarray) -> np.ndarray:
@@ -54,6 +58,32 @@ def camera_rays(camera: Camera, flat: np.ndarray) -> np.ndarray:
         rays[:, 3] = x * camera.aspect / f
         rays[:, 4] = y / f
     return rays
+
+
+def pixel_box(camera: Camera, points_cam: np.ndarray) -> tuple[int, int, int, int]:
+    """Rows r0:r1 and columns c0:c1 holding every pixel whose ray can meet what lies within the
+    convex hull of points_cam (camera space, (K, 3)): the rays outside it miss, so they are not cast.
+    A pixel's margin on each side keeps a ray at the box's edge whatever the float rounding; the whole
+    image where a perspective camera has points beside or behind it."""
+    h, w = camera.height, camera.width
+    if camera.projection == ORTHOGRAPHIC:
+        x = points_cam[:, 0] / (camera.ortho_scale * camera.aspect)
+        y = points_cam[:, 1] / camera.ortho_scale
+    else:
+        depth = -points_cam[:, 2]
+        if not (depth > 1e-6).all():
+            return 0, h, 0, w
+        f = 1.0 / np.tan(np.radians(camera.yfov_deg) / 2)
+        x = f * points_cam[:, 0] / (depth * camera.aspect)
+        y = f * points_cam[:, 1] / depth
+    # A pixel's ray passes through its centre: column c at x = (c + 0.5) / w * 2 - 1,
+    # row r at y = 1 - (r + 0.5) / h * 2.
+    c0 = int(np.floor((x.min() + 1) / 2 * w - 0.5)) - 1
+    c1 = int(np.ceil((x.max() + 1) / 2 * w - 0.5)) + 2
+    r0 = int(np.floor((1 - y.max()) / 2 * h - 0.5)) - 1
+    r1 = int(np.ceil((1 - y.min()) / 2 * h - 0.5)) + 2
+    r0, r1, c0, c1 = max(r0, 0), min(r1, h), max(c0, 0), min(c1, w)
+    return (r0, r1, c0, c1) if r0 < r1 and c0 < c1 else (0, 0, 0, 0)
 
 
 def _ray_transform(cam_to_obj: np.ndarray) -> np.ndarray:
@@ -96,6 +126,7 @@ class RaycastRenderer(Renderer):
             scene=scene,
             face_normals=np.asarray(mesh.face_normals, dtype=np.float32),
             smooth=_corner_normals(mesh) if self.shading == "smooth" else None,
+            hull=_hull_points(vertices),
         )
 
     def _camera_rays(self, camera: Camera) -> np.ndarray | None:
@@ -110,23 +141,42 @@ class RaycastRenderer(Renderer):
             self._ray_cache[key] = camera_rays(camera, np.arange(n))
         return self._ray_cache[key]
 
-    def _cast(self, scene, camera: Camera, to_object: np.ndarray, want_uv: bool):
-        """Every pixel's hit in BLOCKs of rays: t (N,) float32 (inf: none), face ids (N,), uvs or None."""
-        n = camera.width * camera.height
+    def _cast(self, entry: _Scene, camera: Camera, cam_to_obj: np.ndarray, want_uv: bool):
+        """Every pixel's hit: t (N,) float32 (inf: none), face ids (N,), uvs or None. Only the rays
+        within the mesh's pixel_box are cast, in BLOCKs."""
+        h, w = camera.height, camera.width
+        t = np.full((h, w), np.inf, dtype=np.float32)
+        faces = np.zeros((h, w), dtype=np.uint32)
+        uv = np.zeros((h, w, 2), dtype=np.float32) if want_uv else None
+        to_object = _ray_transform(cam_to_obj)
+        to_camera = np.linalg.inv(cam_to_obj)
+        points = entry.hull @ to_camera[:3, :3].T + to_camera[:3, 3]
+        r0, r1, c0, c1 = pixel_box(camera, points)
         kept = self._camera_rays(camera)
-        t = np.empty(n, dtype=np.float32)
-        faces = np.empty(n, dtype=np.uint32)
-        uv = np.empty((n, 2), dtype=np.float32) if want_uv else None
+        if kept is not None:
+            box_rays = kept.reshape(h, w, 7)[r0:r1, c0:c1].reshape(-1, 7)
+        n = (r1 - r0) * (c1 - c0)
+        bt = np.empty(n, dtype=np.float32)
+        bfaces = np.empty(n, dtype=np.uint32)
+        buv = np.empty((n, 2), dtype=np.float32) if want_uv else None
         for start in range(0, n, BLOCK):
             stop = min(n, start + BLOCK)
-            block = kept[start:stop] if kept is not None else camera_rays(camera, np.arange(start, stop))
+            if kept is not None:
+                block = box_rays[start:stop]
+            else:
+                local = np.arange(start, stop)
+                block = camera_rays(camera, (r0 + local // (c1 - c0)) * w + c0 + local % (c1 - c0))
             rays = matmul_one_core(block, to_object)
-            hit = scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
-            t[start:stop] = hit["t_hit"].numpy()
-            faces[start:stop] = hit["primitive_ids"].numpy()
-            if uv is not None:
-                uv[start:stop] = hit["primitive_uvs"].numpy()
-        return t, faces, uv
+            hit = entry.scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
+            bt[start:stop] = hit["t_hit"].numpy()
+            bfaces[start:stop] = hit["primitive_ids"].numpy()
+            if buv is not None:
+                buv[start:stop] = hit["primitive_uvs"].numpy()
+        t[r0:r1, c0:c1] = bt.reshape(r1 - r0, c1 - c0)
+        faces[r0:r1, c0:c1] = bfaces.reshape(r1 - r0, c1 - c0)
+        if uv is not None:
+            uv[r0:r1, c0:c1] = buv.reshape(r1 - r0, c1 - c0, 2)
+        return t.ravel(), faces.ravel(), (uv.reshape(-1, 2) if uv is not None else None)
 
     def render(self, mesh, camera: Camera, pose: np.ndarray | None = None) -> RenderResult:
         if self._closed:
@@ -135,8 +185,7 @@ class RaycastRenderer(Renderer):
         pose = check_pose(pose)
         entry = self._cache.get(mesh)
         # Camera space -> object space: the rays meet the untransformed mesh, and an affine map keeps t.
-        to_object = _ray_transform(np.linalg.inv(pose) @ camera.pose())
-        t, faces, uv = self._cast(entry.scene, camera, to_object, entry.smooth is not None)
+        t, faces, uv = self._cast(entry, camera, np.linalg.inv(pose) @ camera.pose(), entry.smooth is not None)
         idx = np.flatnonzero(np.isfinite(t) & (t >= camera.znear) & (t <= camera.zfar))
         faces = faces[idx].astype(np.int64)
         h, w = camera.height, camera.width
@@ -162,6 +211,16 @@ class RaycastRenderer(Renderer):
     def close(self) -> None:
         self._cache.clear()
         self._closed = True
+
+
+def _hull_points(vertices: np.ndarray) -> np.ndarray:
+    """The convex hull's vertices (a box around their projection bounds the mesh's), or all of them
+    where qhull finds no hull (a flat or degenerate mesh)."""
+    points = np.asarray(vertices, dtype=np.float64)
+    try:
+        return points[ConvexHull(points).vertices]
+    except (QhullError, ValueError):
+        return points
 
 
 def _corner_normals(mesh) -> np.ndarray:

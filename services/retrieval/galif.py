@@ -170,18 +170,18 @@ class GalifBof(LocalFeatureDescriptor):
         if norm.shape != (self.size, self.size):
             raise ValueError(f"normalised sketch must be {self.size}x{self.size}, got {norm.shape}")
         strokes, response = gabor_responses(norm, self._filters, self._pad)
-        sums = self._tile_sums(np.concatenate([response, strokes[None]]))  # (C, g, t, g, t)
+        sums = self._tile_sums([*response, strokes])  # (C, g, t, g, t)
         ink = sums[-1].sum(axis=(1, 3)) > 1e-3  # (g, g): patches that contain strokes
         feats = sums[:-1].transpose(1, 3, 2, 4, 0)[ink]  # (n, t, t, orientations)
         feats = feats.reshape(len(feats), -1).astype(np.float32)
         norms = np.linalg.norm(feats, axis=1, keepdims=True)
         return feats / np.maximum(norms, 1e-12)
 
-    def _tile_sums(self, images: np.ndarray) -> np.ndarray:
+    def _tile_sums(self, images: Sequence[np.ndarray]) -> np.ndarray:
         """Per channel, the sum over every tile of every keypoint: (C, grid, tiles, grid, tiles),
         from integral images read at the tile corners only."""
-        c = self._corners.ravel()
-        integral = np.stack([cv2.integral(ch, sdepth=cv2.CV_64F)[c][:, c] for ch in images])
+        at = np.ix_(self._corners.ravel(), self._corners.ravel())
+        integral = np.stack([cv2.integral(ch, sdepth=cv2.CV_64F)[at] for ch in images])
         n, g, t = len(images), self.grid, self.tiles + 1
         j = integral.reshape(n, g, t, g, t)
         return j[:, :, 1:, :, 1:] - j[:, :, :-1, :, 1:] - j[:, :, 1:, :, :-1] + j[:, :, :-1, :, :-1]
@@ -381,7 +381,8 @@ def gabor_responses(norm: np.ndarray, filters: np.ndarray, pad: int) -> tuple[np
     # Strokes (not the white page) are filtered: same magnitudes since DC is removed, and the
     # padding is then zero, so patches past the border read no response.
     spectrum = sfft.fft2(strokes)
-    return strokes, np.abs(sfft.ifft2(spectrum[None] * filters, axes=(-2, -1)))
+    # The product is a temporary, so the inverse may work in it: the same transform, a third less time.
+    return strokes, np.abs(sfft.ifft2(spectrum[None] * filters, axes=(-2, -1), overwrite_x=True))
 
 
 def idf_weights(document_frequency: np.ndarray, n_images: int) -> np.ndarray:

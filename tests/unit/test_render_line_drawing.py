@@ -8,7 +8,9 @@ import trimesh
 
 from services.core.camera import PERSPECTIVE, Camera
 from services.core.geometry import normalize_mesh
+from services.render import line_drawing as line_drawing_module
 from services.render.line_drawing import draw, line_drawing
+from services.render.renderer import RenderResult
 from tests.conftest import PSB
 
 
@@ -121,3 +123,33 @@ def test_real_chair(renderer):
     extra = (full == 0) & (outline == 255)
     assert extra.sum() > 100  # legs and the seat edge inside the outline
     assert (res.depth[extra] > 0).all()
+
+
+@pytest.mark.parametrize("ortho_scale, line_width", [(1.0, 2), (0.45, 2), (0.45, 4)])
+def test_lines_drawn_in_the_models_box_are_the_whole_images(renderer, ortho_scale, line_width, monkeypatch):
+    """Lines are looked for in the model's box only: the same lines as over the whole image, also where
+    the model runs off the frame (ortho_scale 0.45 cuts the chair), and in a render with a wide blank border."""
+    path = PSB / "Chair" / "101.off"
+    if not path.is_file():
+        pytest.skip(f"real mesh not found at {path}")
+    chair, _ = normalize_mesh(trimesh.load(path, force="mesh"))
+    res = renderer.render(chair, Camera.from_direction([1.0, 0.6, 1.2], ortho_scale=ortho_scale, width=120, height=100))
+    p = 30
+    padded = RenderResult(
+        color=np.pad(res.color, ((p, p), (p, p), (0, 0)), constant_values=255),
+        depth=np.pad(res.depth, p),
+        normals=np.pad(res.normals, ((p, p), (p, p), (0, 0))),
+    )
+    boxed, boxed_padded = line_drawing(res, line_width=line_width), line_drawing(padded, line_width=line_width)
+    assert (boxed == 0).sum() > 200
+    monkeypatch.setattr(line_drawing_module, "_box", lambda mask, border: (slice(None), slice(None)))
+    assert np.array_equal(boxed, line_drawing(res, line_width=line_width))
+    assert np.array_equal(boxed_padded, line_drawing(padded, line_width=line_width))
+    if ortho_scale == 1.0:  # the whole chair in view: the border adds nothing
+        assert np.array_equal(boxed_padded[p:-p, p:-p], boxed)
+
+
+def test_a_render_without_a_model_draws_no_line(sphere, renderer):
+    res = renderer.render(sphere, Camera.from_direction([0.0, 0.0, 1.0]))
+    blank = RenderResult(res.color * 0 + 255, res.depth * 0, res.normals * 0)
+    assert (line_drawing(blank) == 255).all()

@@ -72,3 +72,50 @@ def test_depth_is_exact_at_pixel_centres_on_a_tilted_plane(raycast):
     y = (1 - (rows + 0.5) / 64 * 2) * cam.ortho_scale
     assert (depth > 0).all()
     assert np.abs(depth - (2.5 - (0.5 * x + 0.3 * y))).max() < 1e-5
+
+
+def _every_ray(camera, points):
+    h, w = camera.height, camera.width
+    return 0, h, 0, w
+
+
+@pytest.mark.parametrize(
+    "category, projection, pose",
+    [
+        ("Chair", "orthographic", None),
+        ("Ant", "orthographic", trimesh.transformations.rotation_matrix(0.7, [1, 2, 0.5])),
+        ("Airplane", PERSPECTIVE, trimesh.transformations.scale_and_translate(0.6, [0.3, -0.2, 0.1])),
+        ("Cup", PERSPECTIVE, trimesh.transformations.translation_matrix([0.0, 0.0, 2.2])),  # partly behind the eye
+    ],
+)
+def test_casting_only_the_models_pixel_box_renders_what_every_ray_renders(category, projection, pose, monkeypatch):
+    """The rays outside the box around the projected convex hull miss: not casting them changes no pixel."""
+    mesh, _ = normalize_mesh(load_mesh(psb_mesh_path(category)))
+    cams = [Camera.from_direction(d, projection=projection, width=96, height=80) for d in view_set("polar-142")[::29]]
+    boxed = [RaycastRenderer(shading="smooth").render(mesh, c, pose) for c in cams]
+    monkeypatch.setattr(raycast_renderer, "pixel_box", _every_ray)
+    whole = [RaycastRenderer(shading="smooth").render(mesh, c, pose) for c in cams]
+    assert any((w.depth > 0).any() for w in whole)
+    for a, b in zip(boxed, whole, strict=True):
+        for field in ("color", "depth", "normals"):
+            assert np.array_equal(getattr(a, field), getattr(b, field)), field
+
+
+def test_the_pixel_box_bounds_the_projection_by_a_pixel_and_is_empty_off_screen():
+    cam = Camera(width=100, height=50, ortho_scale=1.0)  # x in [-2, 2], y in [-1, 1] world units
+    r0, r1, c0, c1 = raycast_renderer.pixel_box(cam, np.array([[0.0, 0.0, -3.0], [1.0, 0.5, -3.0]]))
+    # The pixel centres within x 0..1 are columns 50..74's, within y 0..0.5 rows 12..24's: those and
+    # a pixel or two more each side.
+    assert 48 <= c0 <= 49 and 75 <= c1 - 1 <= 76
+    assert 10 <= r0 <= 11 and 25 <= r1 - 1 <= 26
+    assert raycast_renderer.pixel_box(cam, np.array([[5.0, 0.0, -3.0], [6.0, 0.5, -3.0]])) == (0, 0, 0, 0)
+    persp = Camera(width=40, height=40, projection=PERSPECTIVE)
+    assert raycast_renderer.pixel_box(persp, np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]])) == (0, 40, 0, 40)
+
+
+def test_a_flat_mesh_without_a_convex_hull_renders(raycast):
+    square = trimesh.Trimesh(
+        [[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.5, 0.5, 0.0], [-0.5, 0.5, 0.0]], [[0, 1, 2], [0, 2, 3]]
+    )
+    res = raycast.render(square, Camera(width=64, height=64))
+    assert 0.05 < (res.depth > 0).mean() < 0.5
