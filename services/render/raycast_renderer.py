@@ -8,7 +8,7 @@ What a view gives is what the pyrender plugin's flat pass gives (services.render
 depth along the view axis, each covered pixel's face normal (trimesh's, rotated into camera space
 and turned towards the eye) and the same Lambert shading of those normals. Rays are cast only for
 the pixels of the box around the mesh's projected convex hull (the rest miss; a database view's
-model covers about half its frame). One ray per pixel means
+box covers 40% of its frame, median of the 300 PSB meshes). One ray per pixel means
 no multisampling: coverage is 0 or 1, so edges are not blended. shading="smooth" interpolates the
 vertex normals of the mesh split along sharp edges, as pyrender's smooth pass does.
 """
