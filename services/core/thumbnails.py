@@ -36,25 +36,25 @@ def _gray(image: np.ndarray) -> np.ndarray:
 
 def framed(shaded: np.ndarray, lines: np.ndarray, size: int) -> np.ndarray:
     """A (size, size) uint8 thumbnail from one view's shaded image and line drawing (same shape)."""
-    gray, ink = _gray(shaded).astype(np.float32), _gray(lines) < 128
+    gray, ink = _gray(shaded), _gray(lines) < 128
     model = gray < MODEL_BELOW
     if not model.any():  # nothing in view: the render as it is
         return cv2.resize(gray.astype(np.uint8), (size, size), interpolation=cv2.INTER_AREA)
-    values = gray[model]
-    lo, hi = np.percentile(values, [2, 98])
-    stretched = DARKEST + (np.clip(values, lo, hi) - lo) / max(hi - lo, 1.0) * (LIGHTEST - DARKEST)
-    out = np.full(gray.shape, 255.0, dtype=np.float32)
-    out[model] = stretched
-    out[ink] = np.minimum(out[ink], LINE_GRAY)
     shown = model | ink
     ys, xs = np.flatnonzero(shown.any(axis=1)), np.flatnonzero(shown.any(axis=0))
     (y0, y1), (x0, x1) = (ys[0], ys[-1] + 1), (xs[0], xs[-1] + 1)
     side = int(np.ceil(max(y1 - y0, x1 - x0) * (1 + 2 * MARGIN)))
     top, left = (y0 + y1 - side) // 2, (x0 + x1 - side) // 2
-    # The square may reach past the render's edge: white there.
-    crop = np.full((side, side), 255.0, dtype=np.float32)
+    # Only the square around the model is worked on; where it reaches past the render's edge, white.
     (r0, r1), (c0, c1) = (max(top, 0), min(top + side, gray.shape[0])), (max(left, 0), min(left + side, gray.shape[1]))
-    crop[r0 - top : r1 - top, c0 - left : c1 - left] = out[r0:r1, c0:c1]
+    gray, model, ink = gray[r0:r1, c0:c1].astype(np.float32), model[r0:r1, c0:c1], ink[r0:r1, c0:c1]
+    values = gray[model]
+    lo, hi = np.percentile(values, [2, 98])
+    stretched = DARKEST + (np.clip(values, lo, hi) - lo) / max(hi - lo, 1.0) * (LIGHTEST - DARKEST)
+    crop = np.full((side, side), 255.0, dtype=np.float32)
+    inside = crop[r0 - top : r1 - top, c0 - left : c1 - left]
+    inside[model] = stretched
+    inside[ink] = np.minimum(inside[ink], LINE_GRAY)
     small = cv2.resize(crop, (size, size), interpolation=cv2.INTER_AREA)
     return np.clip(np.rint(small), 0, 255).astype(np.uint8)
 

@@ -148,3 +148,20 @@ def test_a_store_keeps_rows_with_and_without_thumbnails(tmp_path):
     store.save(tmp_path)
     loaded = ThumbnailStore.load(tmp_path, 8)  # the index gained two views since
     assert [loaded.get(r) for r in range(8)] == [b"png-a", b"png-bb", None, None, None, b"png-c", None, None]
+
+
+def test_a_model_cut_by_the_frame_is_framed_with_white_where_the_square_leaves_the_render():
+    """The square around the model is taken from the render where it lies inside it, white beyond."""
+    shaded = np.full((64, 64, 3), 255, np.uint8)
+    shaded[10:30, 0:12] = 120  # a model cut by the left edge: 12 px wide, 20 tall
+    shaded[12:28, 0:8] = 200
+    lines = np.full((64, 64), 255, np.uint8)
+    lines[10:30, 11] = 0
+    thumb = thumbnails.framed(shaded, lines, 44)  # the square: 22 px from row 9, column -5; drawn at 2x
+    assert thumb.shape == (44, 44)
+    assert (thumb[:, :10] == 255).all()  # left of the render's edge
+    assert (thumb[3, 12:20] == thumbnails.DARKEST).all()  # the model's darker part, stretched to the range
+    assert (thumb[20, 12:24] == thumbnails.LIGHTEST).all()  # its lighter part
+    assert (thumb[10:30, 32:34] == thumbnails.LINE_GRAY).all()  # the line drawn over it
+    blank = thumbnails.framed(np.full((64, 64, 3), 255, np.uint8), np.full((64, 64), 255, np.uint8), 44)
+    assert (blank == 255).all()
