@@ -247,7 +247,9 @@ class MilvusBackend(IndexBackend):
     def save(self, path: Path) -> None:
         with _unavailable(self):
             self._create_collection()
-            self._connect().flush(self.collection)  # sealed and indexed: rows still unflushed are scanned one by one
+            # Sealed (rows still unflushed are scanned one by one); the server indexes sealed segments
+            # afterwards, which is not waited for: searches right after a large build are slower.
+            self._connect().flush(self.collection)
         where = {"uri": self.uri, "collection": self.collection, "dim": self.dim}
         buffer = io.BytesIO()
         np.savez(buffer, pks=np.array(self._pks, dtype=np.int64), where=np.array(json.dumps(where)))
