@@ -20,6 +20,7 @@ import numpy as np
 
 from cloudsketch.v1 import common_pb2, render_pb2
 from services.core import formats
+from services.core.image_box import bounding_box
 
 SIDE = 128  # the thumbnails' side the index build stores (a session with another side renders them)
 OVERSAMPLE = 2
@@ -40,9 +41,8 @@ def framed(shaded: np.ndarray, lines: np.ndarray, size: int) -> np.ndarray:
     model = gray < MODEL_BELOW
     if not model.any():  # nothing in view: the render as it is
         return cv2.resize(gray.astype(np.uint8), (size, size), interpolation=cv2.INTER_AREA)
-    shown = model | ink
-    ys, xs = np.flatnonzero(shown.any(axis=1)), np.flatnonzero(shown.any(axis=0))
-    (y0, y1), (x0, x1) = (ys[0], ys[-1] + 1), (xs[0], xs[-1] + 1)
+    rows, cols = bounding_box(model | ink)
+    (y0, y1), (x0, x1) = (rows.start, rows.stop), (cols.start, cols.stop)
     side = int(np.ceil(max(y1 - y0, x1 - x0) * (1 + 2 * MARGIN)))
     top, left = (y0 + y1 - side) // 2, (x0 + x1 - side) // 2
     # Only the square around the model is worked on; where it reaches past the render's edge, white.

@@ -16,6 +16,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from services.core.image_box import bounding_box
+
 from .renderer import RenderResult
 
 MODES = ("contours+creases", "silhouette")
@@ -151,7 +153,7 @@ def line_drawing(
     out = np.full(fg.shape, 255, dtype=np.uint8)
     # Every test is between pixels a step or two apart, so the lines of the model's box, with a
     # border wider than a line, are the whole image's (the rest is background, where none is drawn).
-    box = _box(fg, line_width + 3)
+    box = bounding_box(fg, line_width + 3)
     if box is None:
         return out
     depth, normals, fg = result.depth[box], result.normals[box], fg[box]
@@ -170,19 +172,6 @@ def line_drawing(
         lines = cv2.dilate(lines, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
     out[box] = np.where(lines > 0, 0, 255)
     return out
-
-
-def _box(mask: np.ndarray, border: int) -> tuple[slice, slice] | None:
-    """The slices of the mask's true pixels' bounding box grown by `border` (within the image); None if none."""
-    rows = np.flatnonzero(mask.any(axis=1))
-    if rows.size == 0:
-        return None
-    cols = np.flatnonzero(mask.any(axis=0))
-    h, w = mask.shape
-    return (
-        slice(max(rows[0] - border, 0), min(rows[-1] + 1 + border, h)),
-        slice(max(cols[0] - border, 0), min(cols[-1] + 1 + border, w)),
-    )
 
 
 def draw(renderer, mesh, camera, pose=None, mode: str = "contours+creases", **kwargs) -> np.ndarray:

@@ -142,41 +142,27 @@ class RaycastRenderer(Renderer):
         return self._ray_cache[key]
 
     def _cast(self, entry: _Scene, camera: Camera, cam_to_obj: np.ndarray, want_uv: bool):
-        """Every pixel's hit: t (N,) float32 (inf: none), face ids (N,), uvs or None. Only the rays
-        within the mesh's pixel_box are cast, in BLOCKs."""
-        h, w = camera.height, camera.width
-        t = np.full((h, w), np.inf, dtype=np.float32)
-        faces = np.zeros((h, w), dtype=np.uint32)
-        uv = np.zeros((h, w, 2), dtype=np.float32) if want_uv else None
-        to_object = _ray_transform(cam_to_obj)
+        """The hits of the rays of the mesh's pixel_box, cast in BLOCKs: the box's pixels (row-major
+        flat indices), each one's t (inf: none), face id and uv (or None)."""
         to_camera = np.linalg.inv(cam_to_obj)
-        points = entry.hull @ to_camera[:3, :3].T + to_camera[:3, 3]
-        r0, r1, c0, c1 = pixel_box(camera, points)
+        r0, r1, c0, c1 = pixel_box(camera, entry.hull @ to_camera[:3, :3].T + to_camera[:3, 3])
+        pixels = (np.arange(r0, r1)[:, None] * camera.width + np.arange(c0, c1)).ravel()
         kept = self._camera_rays(camera)
-        if kept is not None:
-            box_rays = kept.reshape(h, w, 7)[r0:r1, c0:c1].reshape(-1, 7)
-        n = (r1 - r0) * (c1 - c0)
-        bt = np.empty(n, dtype=np.float32)
-        bfaces = np.empty(n, dtype=np.uint32)
-        buv = np.empty((n, 2), dtype=np.float32) if want_uv else None
+        to_object = _ray_transform(cam_to_obj)
+        n = pixels.size
+        t = np.empty(n, dtype=np.float32)
+        faces = np.empty(n, dtype=np.uint32)
+        uv = np.empty((n, 2), dtype=np.float32) if want_uv else None
         for start in range(0, n, BLOCK):
             stop = min(n, start + BLOCK)
-            if kept is not None:
-                block = box_rays[start:stop]
-            else:
-                local = np.arange(start, stop)
-                block = camera_rays(camera, (r0 + local // (c1 - c0)) * w + c0 + local % (c1 - c0))
+            block = kept[pixels[start:stop]] if kept is not None else camera_rays(camera, pixels[start:stop])
             rays = matmul_one_core(block, to_object)
             hit = entry.scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
-            bt[start:stop] = hit["t_hit"].numpy()
-            bfaces[start:stop] = hit["primitive_ids"].numpy()
-            if buv is not None:
-                buv[start:stop] = hit["primitive_uvs"].numpy()
-        t[r0:r1, c0:c1] = bt.reshape(r1 - r0, c1 - c0)
-        faces[r0:r1, c0:c1] = bfaces.reshape(r1 - r0, c1 - c0)
-        if uv is not None:
-            uv[r0:r1, c0:c1] = buv.reshape(r1 - r0, c1 - c0, 2)
-        return t.ravel(), faces.ravel(), (uv.reshape(-1, 2) if uv is not None else None)
+            t[start:stop] = hit["t_hit"].numpy()
+            faces[start:stop] = hit["primitive_ids"].numpy()
+            if uv is not None:
+                uv[start:stop] = hit["primitive_uvs"].numpy()
+        return pixels, t, faces, uv
 
     def render(self, mesh, camera: Camera, pose: np.ndarray | None = None) -> RenderResult:
         if self._closed:
@@ -185,12 +171,13 @@ class RaycastRenderer(Renderer):
         pose = check_pose(pose)
         entry = self._cache.get(mesh)
         # Camera space -> object space: the rays meet the untransformed mesh, and an affine map keeps t.
-        t, faces, uv = self._cast(entry, camera, np.linalg.inv(pose) @ camera.pose(), entry.smooth is not None)
-        idx = np.flatnonzero(np.isfinite(t) & (t >= camera.znear) & (t <= camera.zfar))
-        faces = faces[idx].astype(np.int64)
+        pixels, t, faces, uv = self._cast(entry, camera, np.linalg.inv(pose) @ camera.pose(), entry.smooth is not None)
+        hit = np.isfinite(t) & (t >= camera.znear) & (t <= camera.zfar)
+        idx = pixels[hit]  # the covered pixels, in row-major order
+        faces = faces[hit].astype(np.int64)
         h, w = camera.height, camera.width
         depth = np.zeros(h * w, dtype=np.float32)
-        depth[idx] = t[idx]
+        depth[idx] = t[hit]
         nmat = normal_matrix(camera, pose)
         view_vec = np.array([[0.0], [0.0], [1.0]], dtype=np.float32)
         if camera.projection != ORTHOGRAPHIC:
@@ -198,7 +185,7 @@ class RaycastRenderer(Renderer):
         normals_k = camera_normals(entry.face_normals[faces].T, nmat, view_vec)
         shading_k = normals_k
         if uv is not None:
-            uv = uv[idx]
+            uv = uv[hit]
             weights = np.stack([1.0 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], axis=1)
             shading_k = camera_normals(np.einsum("kc,kcj->jk", weights, entry.smooth[faces]), nmat, view_vec)
         normals = np.zeros((h * w, 3), dtype=np.float32)

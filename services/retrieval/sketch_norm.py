@@ -12,6 +12,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from services.core.image_box import bounding_box
+
 # Below this grey-level spread an image is treated as blank (JPEG noise, paper texture).
 MIN_CONTRAST = 24.0
 
@@ -104,11 +106,8 @@ def _check_params(size: int, margin: float, stroke_width: int) -> None:
 
 
 def _crop(mask: np.ndarray) -> np.ndarray | None:
-    rows = np.flatnonzero(mask.any(axis=1))
-    if rows.size == 0:
-        return None
-    cols = np.flatnonzero(mask.any(axis=0))
-    return mask[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1]
+    box = bounding_box(mask)
+    return None if box is None else mask[box]
 
 
 def _place(crop: np.ndarray, size: int, content: int) -> np.ndarray:
@@ -140,15 +139,10 @@ def _skeleton(coverage: np.ndarray, level: float) -> np.ndarray:
 def thinned(mask: np.ndarray, kind: int = cv2.ximgproc.THINNING_ZHANGSUEN) -> np.ndarray:
     """OpenCV's thinning of a boolean mask, run on the strokes' box and a 1-pixel border only: the
     same skeleton (thinning looks at 3x3 neighbourhoods of stroke pixels), in a fraction of the time."""
-    rows = np.flatnonzero(mask.any(axis=1))
     out = np.zeros(mask.shape, dtype=bool)
-    if rows.size == 0:
-        return out
-    cols = np.flatnonzero(mask.any(axis=0))
-    r0, r1 = max(rows[0] - 1, 0), min(rows[-1] + 2, mask.shape[0])
-    c0, c1 = max(cols[0] - 1, 0), min(cols[-1] + 2, mask.shape[1])
-    box = mask[r0:r1, c0:c1].astype(np.uint8) * 255
-    out[r0:r1, c0:c1] = cv2.ximgproc.thinning(box, thinningType=kind) > 0
+    box = bounding_box(mask, 1)
+    if box is not None:
+        out[box] = cv2.ximgproc.thinning(mask[box].astype(np.uint8) * 255, thinningType=kind) > 0
     return out
 
 

@@ -142,7 +142,7 @@ def test_lines_drawn_in_the_models_box_are_the_whole_images(renderer, ortho_scal
     )
     boxed, boxed_padded = line_drawing(res, line_width=line_width), line_drawing(padded, line_width=line_width)
     assert (boxed == 0).sum() > 200
-    monkeypatch.setattr(line_drawing_module, "_box", lambda mask, border: (slice(None), slice(None)))
+    monkeypatch.setattr(line_drawing_module, "bounding_box", lambda mask, border: (slice(None), slice(None)))
     assert np.array_equal(boxed, line_drawing(res, line_width=line_width))
     assert np.array_equal(boxed_padded, line_drawing(padded, line_width=line_width))
     if ortho_scale == 1.0:  # the whole chair in view: the border adds nothing
