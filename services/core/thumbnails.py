@@ -39,10 +39,10 @@ def framed(shaded: np.ndarray, lines: np.ndarray, size: int) -> np.ndarray:
     """A (size, size) uint8 thumbnail from one view's shaded image and line drawing (same shape)."""
     gray, ink = _gray(shaded), _gray(lines) < 128
     model = gray < MODEL_BELOW
-    if not model.any():  # nothing in view: the render as it is
+    box = bounding_box(model | ink) if model.any() else None
+    if box is None:  # nothing in view: the render as it is
         return cv2.resize(gray.astype(np.uint8), (size, size), interpolation=cv2.INTER_AREA)
-    rows, cols = bounding_box(model | ink)
-    (y0, y1), (x0, x1) = (rows.start, rows.stop), (cols.start, cols.stop)
+    (y0, y1), (x0, x1) = (box[0].start, box[0].stop), (box[1].start, box[1].stop)
     side = int(np.ceil(max(y1 - y0, x1 - x0) * (1 + 2 * MARGIN)))
     top, left = (y0 + y1 - side) // 2, (x0 + x1 - side) // 2
     # Only the square around the model is worked on; where it reaches past the render's edge, white.
